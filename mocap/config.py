@@ -169,9 +169,10 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, prefix: str = "") -> T:
         obj = cls(**kwargs)
     except TypeError as e:  # a required field without default
         raise ConfigError(f"config '{prefix or cls.__name__}': {e}") from None
-    validate = getattr(obj, "validate", None)
-    if callable(validate):
-        validate()
+    for hook in ("validate", "check"):  # stage configs may check their own invariants
+        fn = getattr(obj, hook, None)
+        if callable(fn):
+            fn()
     return obj
 
 
