@@ -25,6 +25,15 @@ def sphere():
     return torch.from_numpy(np.asarray(m.vertices)).float(), torch.from_numpy(np.asarray(m.faces)).long(), m
 
 
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """These tensors are small: on shared cores torch's thread pool costs more than it gives."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
 def _bfs(adj_pairs, n, src, max_hops):
     nb = [[] for _ in range(n)]
     for a, b in adj_pairs:
