@@ -156,6 +156,29 @@ def lbs(rest: torch.Tensor, weights: torch.Tensor, R: torch.Tensor, t: torch.Ten
     return (lin @ rest[..., None])[..., 0] + M[..., 9:]
 
 
+def sparse_blend_index(weights: torch.Tensor, ancestor: torch.Tensor):
+    """Non-zero structure of w_vs * m_sd, cached per (weights, ancestor) pair.
+
+    Returns:
+        pv, ps, pw: (N1,) vertex, segment and weight of each non-zero skinning weight;
+        tk, td: (N2,) for every (pair, angle) with the angle moving the pair's segment.
+    """
+    key = (weights.data_ptr(), ancestor.data_ptr(), tuple(weights.shape))
+    hit = _SPARSE_CACHE.get(key)
+    if hit is not None:
+        return hit
+    pv, ps = torch.nonzero(weights > 0, as_tuple=True)
+    pw = weights[pv, ps]
+    tk, td = torch.nonzero(ancestor[ps] > 0, as_tuple=True)
+    out = (pv, ps, pw, tk, td)
+    _SPARSE_CACHE.clear()  # one model at a time is the common case; keep memory bounded
+    _SPARSE_CACHE[key] = out
+    return out
+
+
+_SPARSE_CACHE: dict = {}
+
+
 def vertex_jacobian(
     verts: torch.Tensor,
     pose: torch.Tensor,
@@ -184,10 +207,14 @@ def vertex_jacobian(
         (B, V, 3, 39).
     """
     B, V, _ = verts.shape
-    # Per-segment posed copies of every vertex are only needed blended per angle:
-    # Y (B, 33, V, 3) = sum_s (w_vs * m_sd) (R_s v0 + t_s).
-    x_s = torch.einsum("bsij,vj->bsvi", seg_R, rest) + seg_t[:, :, None]  # (B, S, V, 3)
-    Y = torch.einsum("vs,sd,bsvi->bdvi", weights, ancestor, x_s)
+    D = ancestor.shape[1]
+    # Y (B, 33, V, 3) = sum_s (w_vs * m_sd) (R_s v0 + t_s), over the few (vertex, segment,
+    # angle) triples that are non-zero (a vertex hangs on 1-4 segments, each under <= 11 angles).
+    pv, ps, pw, tk, td = sparse_blend_index(weights, ancestor)
+    x = (seg_R[:, ps] @ rest[pv][..., None])[..., 0] + seg_t[:, ps]  # (B, N1, 3)
+    Y = verts.new_zeros(B, D * V, 3)
+    Y.index_add_(1, td * V + pv[tk], pw[tk, None] * x[:, tk])
+    Y = Y.view(B, D, V, 3)
     a = weights @ ancestor  # (V, 33)
     w = (pre_R @ skel.axes[..., None])[..., 0]  # (B, 33, 3)
     q = (pre_R @ skel.points[..., None])[..., 0] + pre_t  # (B, 33, 3)
