@@ -31,8 +31,9 @@ __all__ = [
 # Quadratic-form value of a cluster that does not exist: far above any tau, capped on use.
 INVALID_DISTANCE = 1.0e6
 
-# Pixels per chunk when gathering (K, 10) weights per pixel: bounds the memory to ~50 MB.
-_CHUNK = 1 << 18
+# Pixels per chunk when gathering (K, 10) weights per pixel: small enough to stay in cache
+# (3 MB), which measured faster than one big gather.
+_CHUNK = 1 << 14
 
 
 class ColourModels(NamedTuple):
@@ -238,10 +239,12 @@ def model_distance(
     if features.shape[:-1] != region.shape or features.shape[-1] != 10:
         raise InputError(f"features (N, 10) and region (N,) disagree: {tuple(features.shape)} vs {tuple(region.shape)}")
     out = torch.full(region.shape, float(tau), dtype=features.dtype, device=features.device)
+    g, k = weights.shape[:2]
+    flat = weights.reshape(g, k * 10)
     hit = torch.nonzero(region >= 0).squeeze(1)
     for s in range(0, hit.numel(), _CHUNK):
         i = hit[s : s + _CHUNK]
-        w = weights[region[i]]  # (n, K, 10)
-        d = torch.einsum("nkf,nf->nk", w, features[i]).amin(1)
+        w = flat.index_select(0, region[i]).view(-1, k, 10)
+        d = torch.bmm(w, features[i].unsqueeze(-1)).squeeze(-1).amin(1)
         out[i] = d.clamp(0.0, tau)
     return out
