@@ -24,7 +24,6 @@ from mocap.results import (
     load_checkpoint,
     read_motion_npz,
     save_npz_atomic,
-    skeleton_bvh,
     write_motion_bvh,
     write_motion_npz,
     write_overlays,
@@ -108,20 +107,13 @@ def test_write_timing(tmp_path):
 
 # ----------------------------------------------------------------------------- motion.bvh
 def test_motion_bvh_reproduces_the_model_joints(tmp_path, body):
-    from mocap.motion.bvh import read_bvh
-    from mocap.motion.clip import BVH_TO_WORLD
-    from mocap.body.skeleton import JOINTS, SEGMENTS
+    from mocap.motion import read_bvh, read_pose_bvh_joints
 
     poses = _poses(4, seed=1)
     path = write_motion_bvh(tmp_path / "motion.bvh", body, poses, fps=30.0)
     bvh = read_bvh(path)
     assert bvh.num_frames == 4 and bvh.fps == pytest.approx(30.0, rel=1e-5)
-    _, p = bvh.forward_kinematics()  # (T, S, 3) cm, Y up
-    world = p @ BVH_TO_WORLD.T / 100.0
-    joints = body(poses).joints.double().numpy()
-    start = [JOINT_NAMES.index(next(j[0] for j in JOINTS if j[2] == s[3])) for s in SEGMENTS]
-    np.testing.assert_allclose(world, joints[:, start], atol=1e-4)
-    assert skeleton_bvh(body, poses, 30.0).names[0] == "pelvis"
+    np.testing.assert_allclose(read_pose_bvh_joints(path), body(poses).joints.double().numpy(), atol=1e-4)
 
 
 # ----------------------------------------------------------------------------- overlays
@@ -182,6 +174,26 @@ def test_overlays_write_h264_with_the_right_frames(tmp_path):
     assert np.abs(frames[0][32, 48].astype(int) - greys[0]).max() > 25
     assert sorted(p.name for p in (out / "overlays" / "cam0").iterdir()) == ["000001.png", "000006.png"]
     assert not list((out / "overlays").glob("*.tmp"))
+
+
+def test_overlays_of_an_opened_take(tmp_path):
+    from mocap.cameras import write_cameras_json
+    from mocap.results import write_take_overlays
+    from mocap.take import Take
+
+    take_dir = tmp_path / "take"
+    (take_dir / "videos").mkdir(parents=True)
+    _make_video(take_dir / "videos" / "cam0.mp4")
+    write_cameras_json(take_dir / "cameras.json", CameraSet([_camera()]))
+    (take_dir / "sync.json").write_text(json.dumps({"offsets": {"cam0": 3}}))
+    verts, faces, joints = _sphere_motion(2)
+    take = Take.open(take_dir, init="none")
+    try:
+        written = write_take_overlays(tmp_path / "out", take, verts, faces, joints, [0, 1], progress=False)
+    finally:
+        take.close()
+    greys = [int(f[2, 2].mean()) for f in _read_back(written["cam0"])[1]]
+    assert [int(np.argmin(np.abs(30 + 25 * np.arange(8) - g))) for g in greys] == [3, 4]
 
 
 def test_overlays_name_a_short_video_or_missing_one(tmp_path):
@@ -269,6 +281,16 @@ def test_checkpoint_round_trip_and_rng(tmp_path):
     assert torch.equal(torch.randn(5, generator=torch.Generator().set_state(back.rng_state)), expected_next)
     assert not (tmp_path / "checkpoint.pt.tmp").exists()
     assert config_hash(cfg) == config_hash({"seed": 0, "tracker": {"scales": [1.0, 0.5], "particles": 200}})
+
+
+def test_checkpoint_of_a_plain_dict(tmp_path):
+    ckpt = Checkpoint(tmp_path / "checkpoint.pt", {"a": 1}, every=3)
+    state = {"frames": [{"t": 0, "pose": [0.0] * 39}], "rng": torch.Generator().manual_seed(1).get_state()}
+    assert not ckpt.maybe_save(state, frames_done=1) and ckpt.maybe_save(state, frames_done=3)
+    back = Checkpoint(tmp_path / "checkpoint.pt", {"a": 1}).load()
+    assert back["frames"] == state["frames"] and torch.equal(back["rng"], state["rng"])
+    with pytest.raises(InputError, match="frames_done"):
+        ckpt.maybe_save(state)
 
 
 def test_checkpoint_config_mismatch_names_the_difference(tmp_path):

@@ -9,13 +9,13 @@ from __future__ import annotations
 import importlib
 
 _WHERE = {
-    "skeleton_bvh": "bvh_out", "write_motion_bvh": "bvh_out",
+    "write_motion_bvh": "bvh_out",
     "Checkpoint": "checkpoint", "TrackerState": "checkpoint", "config_hash": "checkpoint",
     "flatten_config": "checkpoint", "load_checkpoint": "checkpoint",
     "MOTION_KEYS": "motion_npz", "Motion": "motion_npz", "read_motion_npz": "motion_npz",
     "save_npz_atomic": "motion_npz", "write_motion_npz": "motion_npz",
     "OverlayStyle": "overlays", "draw_overlay": "overlays", "joint_parents": "overlays",
-    "write_overlays": "overlays",
+    "write_overlays": "overlays", "write_take_overlays": "overlays",
     "StageTimer": "timing", "timing_dict": "timing", "write_json_atomic": "timing",
     "write_timing": "timing",
     "VideoWriter": "video", "read_frames": "video", "video_info": "video",

@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -106,7 +107,10 @@ class TrackerState:
 
 
 class Checkpoint:
-    """Saves a :class:`TrackerState` to ``path`` every ``every`` finished frames.
+    """Saves the tracker's state to ``path`` every ``every`` finished frames.
+
+    The state is a :class:`TrackerState`, or any plain mapping (tensors, numbers, strings,
+    lists and dicts of them), which :meth:`load` gives back as a dict.
 
     Example::
 
@@ -126,34 +130,48 @@ class Checkpoint:
         self.every = int(every)
         self._saved_at = -1
 
-    def due(self, state: TrackerState) -> bool:
-        """Whether ``state`` has reached the next multiple of ``every`` unsaved frames."""
-        n = state.frames_done
+    def due(self, frames_done: int) -> bool:
+        """Whether ``frames_done`` reaches the next multiple of ``every`` not saved yet."""
+        n = int(frames_done)
         return n > 0 and n != self._saved_at and n % self.every == 0
 
-    def maybe_save(self, state: TrackerState) -> bool:
-        """Save if :meth:`due`; returns whether it saved."""
-        if self.due(state):
+    def maybe_save(self, state: TrackerState | Mapping, frames_done: int | None = None) -> bool:
+        """Save if :meth:`due`; returns whether it saved.
+
+        frames_done: finished frames (default ``state.frames_done``; needed for a mapping).
+        """
+        if frames_done is None:
+            if not isinstance(state, TrackerState):
+                raise InputError("checkpoint: give frames_done when the state is a mapping")
+            frames_done = state.frames_done
+        if self.due(frames_done):
             self.save(state)
+            self._saved_at = int(frames_done)
             return True
         return False
 
-    def save(self, state: TrackerState) -> Path:
+    def save(self, state: TrackerState | Mapping) -> Path:
         """Write the state atomically (temporary file, fsync, rename)."""
-        if state.poses.shape[0] != state.frames_done:
-            raise InputError(
-                f"checkpoint: {state.poses.shape[0]} poses for {state.frames_done} finished frames"
-            )
-        payload = {
-            "format": FORMAT,
-            "config_hash": self.hash,
-            "config": self.config,
-            "frame_index": [int(f) for f in state.frame_index],
-            "poses": state.poses.detach().cpu(),
-            "info": _plain(list(state.info), "info"),
-            "rng_state": None if state.rng_state is None else state.rng_state.detach().cpu(),
-            "extra": _plain(dict(state.extra), "extra"),
-        }
+        payload: dict[str, Any] = {"format": FORMAT, "config_hash": self.hash, "config": self.config}
+        if isinstance(state, TrackerState):
+            if state.poses.shape[0] != state.frames_done:
+                raise InputError(
+                    f"checkpoint: {state.poses.shape[0]} poses for {state.frames_done} finished frames"
+                )
+            payload["kind"] = "tracker_state"
+            payload["state"] = {
+                "frame_index": [int(f) for f in state.frame_index],
+                "poses": state.poses.detach().cpu(),
+                "info": _plain(list(state.info), "info"),
+                "rng_state": None if state.rng_state is None else state.rng_state.detach().cpu(),
+                "extra": _plain(dict(state.extra), "extra"),
+            }
+            self._saved_at = state.frames_done
+        elif isinstance(state, Mapping):
+            payload["kind"] = "dict"
+            payload["state"] = _plain(dict(state), "the state")
+        else:
+            raise InputError(f"checkpoint: cannot save a {type(state).__name__}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(self.path.name + ".tmp")
         with open(tmp, "wb") as f:
@@ -161,15 +179,15 @@ class Checkpoint:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.path)
-        self._saved_at = state.frames_done
         return self.path
 
-    def load(self) -> TrackerState | None:
+    def load(self) -> TrackerState | dict | None:
         """The saved state, or None when there is no checkpoint (see :func:`load_checkpoint`)."""
         if not self.path.exists():
             return None
         state = load_checkpoint(self.path, self.config)
-        self._saved_at = state.frames_done
+        if isinstance(state, TrackerState):
+            self._saved_at = state.frames_done
         return state
 
     def remove(self) -> None:
@@ -177,8 +195,8 @@ class Checkpoint:
         self.path.unlink(missing_ok=True)
 
 
-def load_checkpoint(path: str | os.PathLike, config: Any = None) -> TrackerState:
-    """Read a checkpoint made with the same config.
+def load_checkpoint(path: str | os.PathLike, config: Any = None) -> TrackerState | dict:
+    """Read a checkpoint made with the same config (a TrackerState, or the dict that was saved).
 
     Raises:
         InputError: no file, or not a checkpoint.
@@ -199,10 +217,13 @@ def load_checkpoint(path: str | os.PathLike, config: Any = None) -> TrackerState
             f"{path} was made with another config ({config_differences(payload['config'], current)}); "
             "resume with the same config or start afresh"
         )
+    state = payload["state"]
+    if payload.get("kind") == "dict":
+        return state
     return TrackerState(
-        frame_index=list(payload["frame_index"]),
-        poses=payload["poses"],
-        info=list(payload["info"]),
-        rng_state=payload["rng_state"],
-        extra=payload["extra"],
+        frame_index=list(state["frame_index"]),
+        poses=state["poses"],
+        info=list(state["info"]),
+        rng_state=state["rng_state"],
+        extra=state["extra"],
     )

@@ -2,14 +2,15 @@
 
 For every tracked timeline frame t and camera, the camera at its video frame ``t + offset``
 projects the mesh (with the camera's lens distortion, since the overlay sits on the raw video).
-Visible triangles are found per pixel as a face-id image, either by the project's rasterizer
-(pinhole, then warped through the distortion) or by a painter's algorithm (front-facing triangles
-filled far to near with ``cv2.fillConvexPoly``); the mesh is then alpha-blended in a flat-shaded
+Visible triangles are found per pixel as a face-id image, by a painter's algorithm (front-facing
+triangles filled far to near with ``cv2.fillConvexPoly``, the default) or by the project's
+rasterizer (pinhole, then warped through the distortion); the mesh is then alpha-blended in a flat-shaded
 colour, its silhouette outlined, and the skeleton drawn as lines between joints.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 from collections.abc import Mapping
@@ -102,20 +103,23 @@ def face_ids_painter(uv: np.ndarray, depth: np.ndarray, faces: np.ndarray, front
 
 
 def rasterizer():
-    """The project's batched rasterizer ``renderers.rasterize`` if it is installed, else None."""
+    """The project's batched rasterizer ``renderers.rasterize.rasterize`` if present, else None."""
     try:
-        import renderers
+        module = importlib.import_module("renderers.rasterize")
     except ImportError:
         return None
-    return getattr(renderers, "rasterize", None)
+    return getattr(module, "rasterize", None)
 
 
 class _RasterLayer:
     """Face ids by the rasterizer for one camera: pinhole raster on the undistorted grid that
     covers the image, looked up at each video pixel's undistorted position."""
 
-    def __init__(self, cam: Camera, faces: torch.Tensor) -> None:
-        self.cam, self.faces = cam, faces
+    def __init__(self, cam: Camera, faces: torch.Tensor, orientation: float) -> None:
+        # The rasterizer culls faces that are not counter-clockwise from outside; flipping the
+        # winding of an inward mesh keeps the face ids.
+        self.cam = cam
+        self.faces = faces if orientation > 0 else faces[:, [0, 2, 1]]
         H, W = cam.height, cam.width
         if cam.has_distortion:
             v, u = np.mgrid[0:H, 0:W].astype(np.float64)
@@ -135,7 +139,7 @@ class _RasterLayer:
         R, t = self.cam.pose_at(vf)
         frag = rasterizer()(
             verts[None].float(), self.faces, self.cam.K[None].float(), R[None].float(), t[None].float(),
-            self.origin, size=self.size, stride=1,
+            self.origin, size=self.size, stride=1, znear=ZNEAR,
         )
         ids = frag.face_idx[0, 0].cpu().numpy().astype(np.int32)
         if self.map is None:
@@ -240,8 +244,11 @@ def write_overlays(
         offsets: NAME -> video frame of timeline frame 0; default TAKE/sync.json or 0.
         png_frames: also save this many evenly spaced frames per camera as
             ``overlays/NAME/%06d.png`` (named by timeline frame).
-        renderer: "painter" (cv2), "raster" (the project's rasterizer) or "auto" (raster if
-            installed).
+        renderer: "painter" (cv2), "raster" (the project's z-buffer rasterizer, pinhole then
+            warped through the distortion) or "auto". "auto" is the painter: on CPU it takes
+            ~7 ms a 1080p frame against 0.05-0.4 s for the rasterizer, and it applies the lens
+            distortion exactly per vertex; its per-face depth order only differs from a z-buffer
+            where front-facing triangles overlap, which a half-transparent fill hides.
         progress: show a progress bar.
     Returns:
         NAME -> path of the written video.
@@ -261,7 +268,7 @@ def write_overlays(
         raise InputError(f"renderer must be auto, painter or raster, got '{renderer}'")
     if renderer == "raster" and rasterizer() is None:
         raise InputError("renderer 'raster' asked for, but renderers.rasterize is not installed")
-    use_raster = renderer == "raster" or (renderer == "auto" and rasterizer() is not None)
+    use_raster = renderer == "raster"
     parents = joint_parents() if jts.shape[1] == len(JOINTS) else np.full(jts.shape[1], -1)
     orientation = mesh_orientation(verts[0], faces_np)
     names = cameras.names
@@ -278,7 +285,7 @@ def write_overlays(
                 cam = cam.resized(w, h)  # e.g. a calibration made on downscaled frames
             wanted = {int(t) + offs[cam.name]: row for row, t in enumerate(fidx)}
             pngs = set(np.linspace(0, T - 1, png_frames).round().astype(int).tolist()) if png_frames > 0 else set()
-            layer = _RasterLayer(cam, torch.as_tensor(faces_np)) if use_raster else None
+            layer = _RasterLayer(cam, torch.as_tensor(faces_np), orientation) if use_raster else None
             done = set()
             with VideoWriter(overlay_dir / f"{cam.name}.mp4", fps or cam.fps) as vw:
                 for vf, image in read_frames(videos[cam.name], set(wanted)):
@@ -309,3 +316,11 @@ def write_overlays(
     finally:
         bar.close()
     return written
+
+
+def write_take_overlays(out_dir: str | os.PathLike, take, vertices, faces, joints, frame_index, **kwargs) -> dict[str, Path]:
+    """:func:`write_overlays` for an opened :class:`~mocap.take.Take`: its videos, its raw
+    (distorted) calibration, since the overlay sits on the raw video, and its sync offsets."""
+    videos = {n: take.readers[n].path for n in take.names}
+    return write_overlays(out_dir, videos, take.raw_cameras, vertices, faces, joints, frame_index,
+                          take.offsets, **kwargs)
