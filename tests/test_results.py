@@ -6,7 +6,6 @@ import json
 from dataclasses import dataclass, field
 
 import av
-import cv2
 import numpy as np
 import pytest
 import torch
