@@ -561,3 +561,33 @@ def test_benchmark_quick_reports_rates(tmp_path):
     assert res["particles"] == 54 and res["cameras"] == 2
     assert res["energy_evals_per_s"] > 0 and res["non_raster_ms_per_call"] > 0
     assert (tmp_path / "energy.json").exists()
+
+
+# --------------------------------------------------------------------------- with the real rasterizer
+
+
+def _renderers():
+    renderers = pytest.importorskip("renderers")
+    if not all(hasattr(renderers, n) for n in ("rasterize", "points_under_pixels")):
+        pytest.skip("renderers.rasterize / points_under_pixels have not landed yet")
+    return renderers
+
+
+def test_with_the_real_rasterizer(scene):
+    renderers = _renderers()
+    poses = [scene.true_pose] + perturbations(40, seed=1)
+    verts = torch.cat([scene.pose_verts(*p) for p in poses])
+    pe = PoseEnergy(scene.faces, scene.obs)
+    real = pe(verts)
+    assert (real.total[1:] > real.total[0]).float().mean() >= 0.95
+    fi, pts = scene.rasterize(verts)
+    ref = energy_opt(fi, pts, scene.obs, EnergyConfig(), make_hop_test(scene.faces, EnergyConfig()))
+    # Edge pixels differ between a z-buffer and painter's order; the eq. (6) terms barely.
+    assert (real.model_view - ref.model_view).abs().max() < 0.02
+    assert (real.view_view - ref.view_view).abs().max() < 0.1
+    if hasattr(renderers, "soft_coverage"):
+        o = scene.observation(cams=slice(0, 2))
+        v = scene.pose_verts(*scene.true_pose).requires_grad_()
+        e = soft_model_view_from_verts(v, scene.faces, o, sigma=1.0).sum()
+        e.backward()
+        assert torch.isfinite(v.grad).all() and v.grad.abs().sum() > 0

@@ -119,16 +119,21 @@ def _analytic_fragments(obs: FrameObservation, faces, unit, radii, centre, offse
     return face_idx, points.float()
 
 
-def _timed(fn, repeats: int, sync) -> float:
-    fn()  # warm-up
-    sync()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def _timed(fns: dict, repeats: int, sync) -> dict:
+    """Best of ``repeats`` runs of each function after a warm-up, the functions interleaved round
+    by round: on a shared machine other jobs' load then hits all of them alike, and the minimum is
+    the figure it disturbs least."""
+    for fn in fns.values():
         fn()
-        sync()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    sync()
+    best = {k: float("inf") for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            sync()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
 
 
 def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None) -> dict:
@@ -162,7 +167,7 @@ def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None)
             fr = raster(fa, fv, obs.K, obs.R, obs.t, obs.origin, size=obs.size, stride=obs.stride)
             return fr, points_fn(fr, fa, fv)
 
-        raster_s = _timed(rast, repeats, sync)
+        raster_s = _timed({"raster": rast}, repeats, sync)["raster"]
         frags, points = rast()
         face_idx = frags.face_idx
         result["fragments"] = "renderers.rasterize"
@@ -183,9 +188,8 @@ def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None)
         return energy_opt(face_idx, points, obs, cfg, hop)
 
     with torch.no_grad():
-        mv_s = _timed(mv, repeats, sync)
-        vv_s = _timed(vv, repeats, sync)
-        rest_s = _timed(full, repeats, sync)
+        best = _timed({"mv": mv, "vv": vv, "full": full}, repeats, sync)
+    mv_s, vv_s, rest_s = best["mv"], best["vv"], best["full"]
     call_s = rest_s + (raster_s or 0.0)
     result.update({
         "raster_ms_per_call": None if raster_s is None else 1e3 * raster_s,
