@@ -14,7 +14,6 @@ import torch
 import trimesh
 
 from mocap.appearance import (
-    ForegroundModelConfig,
     background_distance,
     colour_features,
     fit_background_model,

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mocap.appearance.gaussians import fit_colour_models
+from mocap.appearance.gaussians import colour_features, fit_colour_models
 from mocap.energy.model_view import model_view_fast
 from mocap.energy.objective import EnergyConfig, energy_opt, make_hop_test
 from mocap.energy.observation import FrameObservation
@@ -71,8 +71,6 @@ def _scene(device: torch.device, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     h, w = grid_shape(SIZE, STRIDE)
     colours = torch.rand(CAMERAS, h, w, 3, generator=g)
-    from mocap.appearance.gaussians import colour_features
-
     # Foreground models of every (camera, triangle): 25 random pixels each.
     nf = faces.shape[0]
     px = torch.rand(CAMERAS * nf * 25, 3, generator=g)
@@ -144,8 +142,6 @@ def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None)
     faces, verts, offsets, obs, unit, radii, centre = _scene(dev)
     cfg = EnergyConfig()
     hop = make_hop_test(faces, cfg)
-    if hop is not None and hop.table is not None:
-        hop.table = hop.table.to(dev)
     raster = None
     try:
         import renderers

@@ -60,9 +60,10 @@ class HopTest:
         if self.hops is None:
             return ok
         if self.table is not None:
-            table = self.table.to(a.device)
+            if self.table.device != a.device:
+                self.table = self.table.to(a.device)  # once: the table then lives where the queries do
             key = a.clamp(0, f - 1) * f + b.clamp(0, f - 1)
-            return ok & table[key]
+            return ok & self.table[key]
         return within_hops(self.neighbourhood, a, b, self.hops)
 
 
