@@ -493,3 +493,30 @@ def test_refinement_rejects_bad_input(body, scene):
     black = torch.zeros_like(frames)
     res = refine_pose(body, true, cams, black, silhouette_fn=tiny_silhouette_contour)
     assert res.n_matches == 0 and torch.equal(res.pose, true)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{"solver": "lbfgs", "outer_iterations": 2, "torch_steps": 10}, {"l2_squared": False, "outer_iterations": 3}],
+)
+def test_refinement_variants_decrease_energy(body, scene, overrides):
+    cams, true, frames = scene
+    start = perturbed(true)
+    history = [start - 0.01, start - 0.005, start]  # three previous frames: the AR(3) prediction
+    cfg = from_dict(RefineConfig, overrides)
+    res = refine_pose(body, start, cams, frames, history=history, cfg=cfg, silhouette_fn=tiny_silhouette_contour)
+    assert res.energy_after < res.energy_before and 1 <= res.rounds <= cfg.outer_iterations
+
+
+def test_contour_points_on_edges_and_renderer_like_output():
+    from mocap.optimize import as_contour_points, contour_points_3d
+
+    verts = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    p = contour_points_3d(verts, torch.tensor([[0, 1], [1, 2], [2, 2]]), torch.tensor([0.25, 0.5, 0.0]))
+    assert torch.allclose(p, torch.tensor([[0.25, 0.0, 0.0], [0.5, 1.0, 0.0], [0.0, 2.0, 0.0]]))
+    out = {"edge_idx": torch.zeros(1, 2, 3, 2, dtype=torch.long), "alpha": torch.zeros(1, 2, 3),
+           "uv": torch.zeros(1, 2, 3, 2), "normals": torch.zeros(1, 2, 3, 2), "valid": torch.ones(1, 2, 3)}  # fmt: skip
+    cp = as_contour_points(out)
+    assert cp.vidx.shape == (2, 3, 2) and cp.mask.dtype == torch.bool and cp.alpha.shape == (2, 3)
+    with pytest.raises(InputError):
+        as_contour_points({"uv": torch.zeros(2, 3, 2)})

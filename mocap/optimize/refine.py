@@ -136,9 +136,10 @@ class Correspondences(NamedTuple):
 
 
 class RefineResult(NamedTuple):
-    """pose (39,); energy_before / energy_after: E at the start and final pose, each with the
-    correspondences found at that pose; n_matches at the final pose; energies: E after every
-    round (at that round's correspondences); rounds: rounds run."""
+    """pose (39,): the pose of lowest E, each candidate (start, after every round) judged with
+    the correspondences found at it; energy_before: E of the start pose; energy_after: E of
+    ``pose``; n_matches: matches at ``pose``; energies: E after every round at that round's
+    correspondences; rounds: solver rounds run."""
 
     pose: Tensor
     energy_before: float
@@ -418,7 +419,6 @@ def refine_pose(
     # found at that pose; the rounds can raise it (new matches), so the best such pose is kept.
     best = (e_before, x, corr.count)
     energies: list[float] = []
-    rounds = 0
     moved = math.inf
     for rounds in range(1, cfg.outer_iterations + 1):
         if rounds > 1:
@@ -443,4 +443,4 @@ def refine_pose(
             if e_final < best[0]:
                 best = (e_final, x, corr.count)
     e_after, x_best, n_best = best
-    return RefineResult(x_best, e_before, e_after, n_best, energies, rounds)
+    return RefineResult(x_best, e_before, e_after, n_best, energies, len(energies))
