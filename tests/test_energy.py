@@ -567,7 +567,7 @@ def test_benchmark_quick_reports_rates(tmp_path):
 
 def _renderers():
     renderers = pytest.importorskip("renderers")
-    if not all(hasattr(renderers, n) for n in ("rasterize", "points_under_pixels")):
+    if not all(callable(getattr(renderers, n, None)) for n in ("rasterize", "points_under_pixels")):
         pytest.skip("renderers.rasterize / points_under_pixels have not landed yet")
     return renderers
 
@@ -590,3 +590,150 @@ def test_with_the_real_rasterizer(scene):
         e = soft_model_view_from_verts(v, scene.faces, o, sigma=1.0).sum()
         e.backward()
         assert torch.isfinite(v.grad).all() and v.grad.abs().sum() > 0
+
+
+# --------------------------------------------------------------------------- the body (paper's claims)
+
+BODY_HW = (280, 320)
+PALETTE_BODY = {"shirt": (0.75, 0.15, 0.15), "trousers": (0.15, 0.2, 0.45), "skin": (0.9, 0.7, 0.55), "shoes": (0.1, 0.1, 0.1)}
+CLOTHES = {"pelvis": "trousers", "torso": "shirt", "head": "skin", "l_clavicle": "shirt", "l_upperarm": "shirt",
+           "l_forearm": "shirt", "l_hand": "skin", "r_clavicle": "shirt", "r_upperarm": "shirt", "r_forearm": "shirt",
+           "r_hand": "skin", "l_thigh": "trousers", "l_shin": "trousers", "l_foot": "shoes", "r_thigh": "trousers",
+           "r_shin": "trousers", "r_foot": "shoes"}
+#: Joint angles in degrees. Long sleeves in the shirt's colour: the arm/torso ambiguity of Fig. 1.
+TRUE_POSE = dict(l_shoulder_abd=-25, r_shoulder_abd=-25, l_elbow_flex=20, r_elbow_flex=20, l_knee_flex=10,
+                 r_knee_flex=10, l_hip_flex=5)
+KEY_POSES = [dict(l_shoulder_abd=-15, r_shoulder_abd=-35, l_elbow_flex=30, r_elbow_flex=10, l_knee_flex=5,
+                  r_knee_flex=20, r_hip_flex=10),
+             dict(l_shoulder_abd=-35, r_shoulder_abd=-15, l_elbow_flex=10, r_elbow_flex=35, l_knee_flex=15,
+                  r_knee_flex=5, l_hip_flex=15)]
+#: The paper's Fig. 1 failure poses, as changes of the true pose.
+FIG1 = {
+    "arm_in_front_of_torso": dict(r_shoulder_abd=-60, r_shoulder_flex=40),
+    "forearm_bent_on_the_shirt": dict(r_elbow_flex=120),
+    "leg_over_background_of_its_colour": dict(l_hip_abd=25),
+}
+#: Limbs and the swing / hinge DoFs a perturbation turns (twist about the bone is left out: it
+#: barely changes what a camera sees of a limb).
+LIMBS = {"l_upperarm": ("l_shoulder_flex", "l_shoulder_abd"), "r_upperarm": ("r_shoulder_flex", "r_shoulder_abd"),
+         "l_forearm": ("l_elbow_flex",), "r_forearm": ("r_elbow_flex",),
+         "l_thigh": ("l_hip_flex", "l_hip_abd"), "r_thigh": ("r_hip_flex", "r_hip_abd"),
+         "l_shin": ("l_knee_flex",), "r_shin": ("r_knee_flex",)}
+
+
+class BodyScene:
+    """The body in shirt, trousers and shoes, two cameras 70 degrees apart, textured backgrounds
+    with a trouser-coloured patch where the left leg of a Fig. 1 pose lands; foreground models
+    from two key poses, background models from the first key frame."""
+
+    def __init__(self, body, renderers):
+        from mocap.body import SEGMENT_NAMES, dof_index
+
+        self.body, self.raster, self.points_fn = body, renderers.rasterize, renderers.points_under_pixels
+        self.dof_index = dof_index
+        self.faces = body.faces
+        segf = body.segment_of_vertex[body.faces].mode(1).values
+        g = torch.Generator().manual_seed(0)
+        base = torch.tensor([PALETTE_BODY[CLOTHES[SEGMENT_NAMES[s]]] for s in segf.tolist()])
+        self.face_colour = (base + 0.04 * torch.randn(base.shape, generator=g)).clamp(0, 1)
+        self.K = torch.tensor([[[420.0, 0, 160], [0, 420.0, 140], [0, 0, 1]]] * 2)
+        rs, ts = [], []
+        for az in (-30.0, 40.0):
+            a = math.radians(az)
+            r, t = look_at((3.5 * math.sin(a), -3.5 * math.cos(a), 1.1), target=(0, 0, 0.9))
+            rs.append(r)
+            ts.append(t)
+        self.R = torch.from_numpy(np.array(rs)).float()
+        self.t = torch.from_numpy(np.array(ts)).float()
+        h, w = BODY_HW
+        legf = torch.isin(segf, torch.tensor([SEGMENT_NAMES.index(n) for n in ("l_thigh", "l_shin")]))
+        fi_fail = self.render(self.verts(FIG1["leg_over_background_of_its_colour"]))[0]
+        fi_true = self.render(self.verts())[0]
+        self.backgrounds = []
+        for c in range(2):
+            tex = torch.from_numpy(texture(h, w, seed=20 + c))
+            patch = (fi_fail[c] >= 0) & legf[fi_fail[c].clamp_min(0)] & (fi_true[c] < 0)
+            patch = torch.from_numpy(cv2.dilate(patch.numpy().astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)
+            tex[patch] = torch.tensor(PALETTE_BODY["trousers"]) + 0.04 * torch.randn(int(patch.sum()), 3, generator=g)
+            self.backgrounds.append(tex.clamp(0, 1))
+        kf_fi = torch.stack([self.render(self.verts(base=k))[0] for k in KEY_POSES])
+        kf_img = torch.stack([self.image(f, seed=i) for i, f in enumerate(kf_fi)])
+        fg = fit_foreground_models(kf_img, kf_fi, self.faces.shape[0])
+        psi_b = []
+        self.images = self.image(fi_true, seed=5)
+        for c in range(2):
+            bgm = fit_background_model(kf_img[0, c], kf_fi[0, c] >= 0)
+            psi_b.append(background_distance(bgm, self.images[c]))
+        # The tracker's rectangle: the silhouette's bounding box and a margin.
+        rects = []
+        for c in range(2):
+            ys, xs = torch.nonzero(fi_true[c] >= 0, as_tuple=True)
+            rects.append([int(xs.min()) - 15, int(ys.min()) - 15, int(xs.max()) + 16, int(ys.max()) + 16])
+        rects = torch.tensor(rects)
+        size = (int((rects[:, 3] - rects[:, 1]).max()), int((rects[:, 2] - rects[:, 0]).max()))
+        self.obs = build_observation(list(self.images), rects[:, :2], size, 1, self.K, self.R, self.t, fg, psi_b,
+                                     rects=rects)
+
+    def pose(self, change=None, base=None):
+        p = self.body.rest_pose(1)
+        angles = dict(TRUE_POSE if base is None else base)
+        angles.update(change or {})
+        for k, v in angles.items():
+            p[0, self.dof_index(k)] = math.radians(v)
+        return p
+
+    def verts(self, change=None, base=None):
+        return self.body.vertices(self.pose(change, base))
+
+    def render(self, verts):
+        return self.raster(verts, self.faces, self.K, self.R, self.t, torch.zeros(2, 2, dtype=torch.long),
+                           size=BODY_HW).face_idx
+
+    def image(self, fi, seed):
+        g = torch.Generator().manual_seed(seed)
+        out = []
+        for c in range(2):
+            img = torch.where((fi[c] >= 0).unsqueeze(-1), self.face_colour[fi[c].clamp_min(0)], self.backgrounds[c])
+            out.append((img + 0.01 * torch.randn(img.shape, generator=g)).clamp(0, 1))
+        return torch.stack(out)
+
+    def energies(self, verts, configs):
+        o = self.obs
+        frags = self.raster(verts, self.faces, o.K, o.R, o.t, o.origin, size=o.size, stride=o.stride)
+        pts = self.points_fn(frags, verts, self.faces)
+        hop = make_hop_test(self.faces, EnergyConfig())
+        return [energy_opt(frags.face_idx, pts, o, cfg, hop) for cfg in configs]
+
+
+@pytest.fixture(scope="module")
+def body_scene(body):
+    return BodyScene(body, _renderers())
+
+
+def test_true_body_pose_beats_200_one_limb_perturbations(body_scene):
+    s = body_scene
+    rng = np.random.default_rng(0)
+    poses = [s.pose()]
+    for _ in range(200):
+        dofs = LIMBS[list(LIMBS)[rng.integers(len(LIMBS))]]
+        d = rng.normal(size=len(dofs))
+        d *= rng.uniform(5, 20) / np.linalg.norm(d)
+        poses.append(s.pose(dict((k, TRUE_POSE.get(k, 0.0) + float(x)) for k, x in zip(dofs, d))))
+    verts = s.body.vertices(torch.cat(poses))
+    (e,) = s.energies(verts, [EnergyConfig()])
+    assert (e.total[1:] > e.total[0]).float().mean() >= 0.95
+
+
+def test_fig1_failure_poses_need_the_background_term(body_scene):
+    s = body_scene
+    for name, change in FIG1.items():
+        verts = torch.cat([s.verts(), s.verts(change)])
+        full, mv_bg, mv_none = s.energies(verts, [EnergyConfig(), EnergyConfig(use_view_view=False),
+                                                  EnergyConfig(use_view_view=False, background="none")])
+        assert full.total[1] > full.total[0], name
+        pen_bg = float(mv_bg.total[1] - mv_bg.total[0])
+        pen_none = float(mv_none.total[1] - mv_none.total[0])
+        assert pen_bg > 0, name
+        # Less penalized without the background model, in absolute and in relative terms.
+        assert pen_none < 0.9 * pen_bg, (name, pen_bg, pen_none)
+        assert pen_none / float(mv_none.total[0]) < 0.6 * pen_bg / float(mv_bg.total[0]), name
