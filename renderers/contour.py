@@ -64,25 +64,29 @@ def mesh_edges(faces: torch.Tensor) -> MeshEdges:
 
 
 class Contour(NamedTuple):
-    """Outline edges per (pose, camera), padded to E_max.
+    """Outline edges per (pose, camera), padded to M = the largest count.
 
-    edge: (B, C, E_max) long, index into :class:`MeshEdges` (-1 padding).
-    verts: (B, C, E_max, 2) long, the edge's vertex ids (-1 padding).
-    mask: (B, C, E_max) bool, a real, visible outline edge.
-    outer: (B, C, E_max) bool, on the outer boundary of the silhouette mask.
-    p0, p1: (B, C, E_max, 2) image coordinates (full-res pixels) of the edge ends.
-    normal: (B, C, E_max, 2) unit 2D outline normal, pointing out of the silhouette.
-    depth: (B, C, E_max) camera depth of the edge midpoint.
+    edge_idx: (B, C, M, 2) long, the edge's vertex ids (-1 padding).
+    mesh_edge: (B, C, M) long, index into :class:`MeshEdges` (-1 padding).
+    alpha: (B, C, M) position of the contour point along the edge (0.5: its midpoint).
+    uv: (B, C, M, 2) image coordinates (full-res pixels) of the contour point.
+    normal: (B, C, M, 2) unit 2D outline normal, pointing out of the silhouette.
+    mask: (B, C, M) bool, a real, visible outline edge.
+    outer: (B, C, M) bool, on the outer boundary of the silhouette mask.
+    p0, p1: (B, C, M, 2) image coordinates of the edge ends.
+    depth: (B, C, M) camera depth of the contour point.
     vertex_mask: (B, C, V) bool, vertices on a visible outline edge.
     """
 
-    edge: torch.Tensor
-    verts: torch.Tensor
+    edge_idx: torch.Tensor
+    mesh_edge: torch.Tensor
+    alpha: torch.Tensor
+    uv: torch.Tensor
+    normal: torch.Tensor
     mask: torch.Tensor
     outer: torch.Tensor
     p0: torch.Tensor
     p1: torch.Tensor
-    normal: torch.Tensor
     depth: torch.Tensor
     vertex_mask: torch.Tensor
 
@@ -93,21 +97,30 @@ def silhouette_contour(
     K: torch.Tensor,
     R: torch.Tensor,
     t: torch.Tensor,
-    origin: torch.Tensor,
-    size: tuple[int, int],
+    origin: torch.Tensor | None = None,
+    size: tuple[int, int] | None = None,
     stride: int = 1,
     *,
+    image_size: tuple[int, int] | None = None,
     fragments: Fragments | None = None,
     edges: MeshEdges | None = None,
     depth_tol: float = 0.02,
 ) -> Contour:
     """Visible outline edges of B posed meshes in C cameras.
 
-    Args as :func:`renderers.rasterize.rasterize`. ``fragments`` (the same poses, cameras and
-    rectangle) and ``edges`` (:func:`mesh_edges` of ``faces``) are reused when given.
-    ``depth_tol`` is the relative depth margin of the visibility test (an outline edge is
-    tangent to the surface, so the z-buffer at its pixel holds about its own depth).
+    Args as :func:`renderers.rasterize.rasterize`; or, instead of ``origin`` / ``size``, the
+    whole image ``image_size = (H, W)``. ``fragments`` (the same poses, cameras and rectangle)
+    and ``edges`` (:func:`mesh_edges` of ``faces``) are reused when given. ``depth_tol`` is the
+    relative depth margin of the visibility test (an outline edge is tangent to the surface,
+    so the z-buffer at its pixel holds about its own depth).
     """
+    if size is None:
+        if image_size is None:
+            raise InputError("silhouette_contour needs size (with origin) or image_size")
+        size = image_size
+    if origin is None:
+        C0 = K.shape[-3] if isinstance(K, torch.Tensor) and K.dim() >= 3 else 1
+        origin = torch.zeros(C0, 2, dtype=torch.long)
     verts = check_verts(verts)
     B, V, _ = verts.shape
     faces = check_faces(faces, V, verts.device)
@@ -189,17 +202,20 @@ def silhouette_contour(
     o = proj.origin.to(xy.dtype).view(1, C, 1, 2)
     s = float(stride)
     img = lambda p: p * s + o  # noqa: E731  grid -> full-image pixels
-    edge_idx = torch.where(keep, order, torch.full_like(order, -1))
-    ev_b = ev.unsqueeze(0).unsqueeze(0).expand(B, C, -1, 2)
-    vv = torch.where(keep.unsqueeze(-1), take(ev_b), torch.full_like(take(ev_b), -1))
+    mesh_edge = torch.where(keep, order, torch.full_like(order, -1))
+    ev_b = take(ev.unsqueeze(0).unsqueeze(0).expand(B, C, -1, 2))
+    edge_idx = torch.where(keep.unsqueeze(-1), ev_b, torch.full_like(ev_b, -1))
+    p0, p1 = img(take(pa)), img(take(pb))
     return Contour(
-        edge=edge_idx,
-        verts=vv,
+        edge_idx=edge_idx,
+        mesh_edge=mesh_edge,
+        alpha=torch.full(keep.shape, 0.5, dtype=xy.dtype, device=xy.device),
+        uv=0.5 * (p0 + p1),
+        normal=take(nrm),
         mask=keep,
         outer=take(outer) & keep,
-        p0=img(take(pa)),
-        p1=img(take(pb)),
-        normal=take(nrm),
+        p0=p0,
+        p1=p1,
         depth=take(zmid),
         vertex_mask=vmask,
     )
