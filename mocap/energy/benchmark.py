@@ -114,7 +114,7 @@ def _analytic_fragments(obs: FrameObservation, faces, unit, radii, centre, offse
     face_idx = torch.full(hit.shape, -1, dtype=torch.long)
     face_idx[hit] = torch.from_numpy(nearest).long()
     points = (local * radii + centre + offsets.view(-1, 1, 1, 1, 3)) * hit.unsqueeze(-1)
-    return face_idx, points.float()
+    return face_idx, points.float().contiguous()
 
 
 def _timed(fns: dict, repeats: int, sync) -> dict:
