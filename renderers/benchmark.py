@@ -176,12 +176,23 @@ def _soft_case(w: _Workload, device, reps: int) -> dict:
     }
 
 
-def run(quick: bool = False, mesh=None, B: int = 54, C: int = 2) -> dict:
+def run(quick: bool = False, mesh=None, B: int = 54, C: int = 2, threads: int | None = None) -> dict:
     """Measure the rasterizer; returns a dict of figures (ms per call, ratios, machine).
 
     quick: fewer repeats, no loop at stride 1, no compiled variant (a smoke run).
     mesh: None for the stand-in body, or (verts (V, 3), faces (F, 3)) numpy/tensors.
+    threads: torch intra-op threads for the run (default: leave as is).
     """
+    old_threads = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    try:
+        return _run(quick, mesh, B, C)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def _run(quick: bool, mesh, B: int, C: int) -> dict:
     reps = 3 if quick else 7
     dev = torch.device("cpu")
     w = _Workload(mesh, B, C, dev)
@@ -223,6 +234,8 @@ def run(quick: bool = False, mesh=None, B: int = 54, C: int = 2) -> dict:
             out["soft_coverage_cuda"] = _soft_case(wc, cuda, reps)
     finally:
         kernels.set_compile(was)
+    if hasattr(os, "getloadavg"):
+        out["machine"]["load_avg_1min_after"] = round(os.getloadavg()[0], 2)
     return out
 
 
@@ -230,9 +243,10 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--B", type=int, default=54)
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: as set)")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     a = ap.parse_args(argv)
-    res = run(quick=a.quick, B=a.B)
+    res = run(quick=a.quick, B=a.B, threads=a.threads)
     text = json.dumps(res, indent=2)
     print(text)
     if a.out is not None:

@@ -56,6 +56,7 @@ def _tri_corners(G: torch.Tensor, v: torch.Tensor, f: torch.Tensor):
     _, BC, _, F = G.shape
     g = G.reshape(-1)
     idx = v * (3 * F) + f
+    # nine 1-D gathers: contiguous results keep the arithmetic that follows fast
     return tuple(g[idx + (c * BC * 3 + k) * F] for c in range(3) for k in range(3))
 
 
@@ -100,30 +101,57 @@ def _setup(x0, x1, x2, y0, y1, y2, z0, z1, z2, H: int, W: int):
     return (jx0, jx1, jy0, jy1), ((a0, b0, c0), (a1, b1, c1), (a2, b2, c2)), (aw, bw, cw)
 
 
-def item_setup(G: torch.Tensor, itemtri: torch.Tensor, itemstart: torch.Tensor, H: int, W: int):
-    """Per item (a triangle's group of ROW_GROUP rows): the triangle's screen-space setup.
+_TINY = 1e-30  # stands in for a == 0 (horizontal edge): its bound becomes +-huge, by the sign
+
+
+def item_setup(G: torch.Tensor, itemtri: torch.Tensor, itemstart: torch.Tensor, H: int, W: int, eps: float):
+    """Per item (a triangle's group of ROW_GROUP rows): the triangle's row-span setup.
 
     itemtri (I,) is the ``tri`` of each item, itemstart (BC * F,) each triangle's first item.
-    Returns an (I, 15) table, one row per item (so that the span pass reads it contiguously,
-    without gathers): a0 b0 c0 a1 b1 c1 a2 b2 c2 (barycentric planes relative to the bbox
-    corner), aw bw cw (inverse-depth plane), columns - 1, rows from the item's first row - 1,
-    first row (relative to the bbox); and (I,) int64, the flat pixel index of the item's first
-    row at the bbox's first column.
+    On a row dy (relative to the bbox corner), edge k admits the columns x with
+    ``a_k x + b_k dy + c_k >= -eps``: a lower bound x >= q_k(dy) when a_k > 0, an upper bound
+    when a_k < 0, q_k linear in dy. As the a_k sum to zero, one edge is alone on its side and two
+    share the other, so two lower and two upper bounds (one of them neutral) describe any row:
+    the span pass then needs four multiply-adds per row instead of the three edge tests.
+
+    Returns 14 (I,) columns (separate tensors, not a stacked table: one fused loop writes them
+    all, where a stack would recompute the setup per column under ``torch.compile``): lower
+    bounds (q0, dq) x 2, upper bounds (q0, dq) x 2, inverse-depth plane aw bw cw (1/z = aw x +
+    bw y + cw), columns - 1, rows from the item's first row - 1, first row; and (I,) int64,
+    the flat pixel index of the item's first row at the bbox's first column.
     """
     F = G.shape[3]
     v = _idiv(itemtri, F)
     f = itemtri - v * F
     first = (torch.arange(itemtri.shape[0], device=itemtri.device) - itemstart[itemtri]) * ROW_GROUP
     (jx0, jx1, jy0, jy1), edges, (aw, bw, cw) = _setup(*_tri_corners(G, v, f), H, W)
+    a = torch.stack([e[0] for e in edges], 1)  # (I, 3)
+    b = torch.stack([e[1] for e in edges], 1)
+    c = torch.stack([e[2] for e in edges], 1)
+    a = torch.where(a == 0, torch.full_like(a, _TINY), a)
+    q0 = -(c + eps) / a
+    dq = -b / a
+    lower = a > 0
+    n_lower = lower.sum(1, keepdim=True)
+    alone = torch.where(n_lower == 1, lower, ~lower)  # the edge alone on its side
+    o = alone.to(torch.int8).argmax(1, keepdim=True)
+    p, q = (o + 1) % 3, (o + 2) % 3
+    take = lambda x, i: x.gather(1, i).squeeze(1)  # noqa: E731
+    single_lower = (n_lower == 1).squeeze(1)
+    inf = torch.full_like(aw, float("inf"))
+    zero = torch.zeros_like(aw)
+    qo0, qod, qp0, qpd, qq0, qqd = take(q0, o), take(dq, o), take(q0, p), take(dq, p), take(q0, q), take(dq, q)
+    l1 = (torch.where(single_lower, qo0, qp0), torch.where(single_lower, qod, qpd))
+    l2 = (torch.where(single_lower, -inf, qq0), torch.where(single_lower, zero, qqd))
+    u1 = (torch.where(single_lower, qp0, qo0), torch.where(single_lower, qpd, qod))
+    u2 = (torch.where(single_lower, qq0, inf), torch.where(single_lower, qqd, zero))
     firstf = first.to(G.dtype)
     base = v * (H * W) + (jy0.to(torch.int64) + first) * W + jx0.to(torch.int64)
-    cols = [c for e in edges for c in e] + [aw, bw, cw, jx1 - jx0, jy1 - jy0 - firstf, firstf]
-    table = torch.stack(cols, dim=1)
-    return table, base
+    return (*l1, *l2, *u1, *u2, aw, bw, cw, jx1 - jx0, jy1 - jy0 - firstf, firstf, base)
 
 
-def row_spans(table: torch.Tensor, base: torch.Tensor, W: int, eps: float):
-    """Covered column span of each row of each item, from the :func:`item_setup` table.
+def row_spans(cols: tuple[torch.Tensor, ...], base: torch.Tensor, W: int):
+    """Covered column span of each row of each item, from the :func:`item_setup` columns.
 
     A sample is covered when all three barycentrics are >= -eps: the small overlap closes
     cracks between neighbours that round differently, the z-buffer settles it.
@@ -131,26 +159,18 @@ def row_spans(table: torch.Tensor, base: torch.Tensor, W: int, eps: float):
     Returns, per (item, row) slot flattened (I * ROW_GROUP,): sample count (int64, 0 past the
     triangle), flat pixel index of the first sample (int64) and 1/z there.
     """
-    g = torch.arange(ROW_GROUP, device=table.device, dtype=table.dtype)
-    col = [table[:, k : k + 1] for k in range(15)]
-    dy = col[14] + g  # (I, ROW_GROUP) rows relative to the bbox
-    lo = torch.zeros_like(dy)
-    hi = col[12].expand_as(dy)
-    empty = g > col[13]
-    for e in range(3):
-        a, b, c = col[3 * e], col[3 * e + 1], col[3 * e + 2]
-        val = c + b * dy + eps
-        q = -val / a  # crossing column of this edge on the row (inf/nan when a == 0)
-        lo = torch.where(a > 0, torch.maximum(lo, q), lo)
-        hi = torch.where(a < 0, torch.minimum(hi, q), hi)
-        empty = empty | ((a == 0) & (val < 0))
-    lo = lo.clamp(-1.0, W + 1.0).ceil()
-    hi = hi.clamp(-2.0, W + 1.0).floor()
-    count = torch.where(empty | (hi < lo), 0.0, hi - lo + 1.0).to(torch.int64)
-    wlo = col[11] + col[9] * lo + col[10] * dy
-    gi = torch.arange(ROW_GROUP, device=table.device)
+    g = torch.arange(ROW_GROUP, device=base.device, dtype=cols[0].dtype)
+    col = [x.unsqueeze(1) for x in cols]
+    dy = col[13] + g  # (I, ROW_GROUP) rows relative to the bbox
+    lo = torch.maximum(torch.addcmul(col[0], col[1], dy), torch.addcmul(col[2], col[3], dy))
+    hi = torch.minimum(torch.addcmul(col[4], col[5], dy), torch.addcmul(col[6], col[7], dy))
+    lo = lo.clamp(0.0, W + 1.0).ceil()
+    hi = torch.minimum(hi, col[11]).clamp_min(-2.0).floor()
+    n = torch.where(g <= col[12], (hi - lo + 1.0).clamp_min(0.0), 0.0)
+    wlo = torch.addcmul(torch.addcmul(col[10], col[8], lo), col[9], dy)
+    gi = torch.arange(ROW_GROUP, device=base.device)
     pix0 = base.unsqueeze(1) + gi * W + lo.to(torch.int64)
-    return count.reshape(-1), pix0.reshape(-1), wlo.reshape(-1)
+    return n.to(torch.int64).reshape(-1), pix0.reshape(-1), wlo.reshape(-1)
 
 
 def span_keys(

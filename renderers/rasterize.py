@@ -1,25 +1,31 @@
 """Batched hard rasterization with a z-buffer: B poses x C cameras in one call.
 
-Pipeline (all B*C views at once, no per-view Python loop):
+Pipeline (all B*C views at once, no per-view Python loop; kernels in :mod:`renderers.kernels`):
 
-1. project every vertex into every view, laid out ``(V, 3, B*C)``;
-2. gather each face's corners for all views with one ``index_select`` -> ``(F, 3, 3, B*C)``
-   and, per (face, view), cull (behind the camera, back face, off the grid, zero area) and
-   count the grid rows its bounding box spans;
-3. per (triangle, row): the exact covered column span from the three edge functions -- so
-   the samples enumerated are the covered ones (not the bounding box), which keeps the work
-   proportional to the covered area at every stride;
+1. project every vertex into every view (float64 arithmetic, one batched matmul), planes
+   ``(3, B*C, V)`` of grid column, grid row, depth;
+2. gather every face's corners in every view with one ``index_select`` -> ``(3, B*C, 3, F)``;
+   per (view, face), dense: cull (near plane / behind the camera, back face, off the grid,
+   zero area) and count the groups of 4 grid rows its bounding box spans;
+3. per (triangle, row group) "item": the triangle's setup, reduced to two lower and two
+   upper column bounds linear in the row; per (item, row): the covered column span -- the
+   samples enumerated are the covered ones, not the bounding box, so the work follows the
+   covered area at every stride;
 4. per covered sample: a 64-bit key ``(INT32_MAX - bits(1/z)) << 32 | triangle``, reduced per
    pixel with ``scatter_reduce(amin)`` -- one z-buffer pass, ties to the lower triangle;
-5. only for the samples that won their pixel: perspective-correct barycentrics and depth.
+5. only for the samples that won their pixel: perspective-correct barycentrics and depth,
+   scattered into the outputs.
 
-Memory is bounded by the covered samples, never (B, F, H, W): rows are processed in chunks of
-at most ``max_samples`` samples. A ``background`` rendering (e.g. the static part of the body,
-rendered once) can seed the z-buffer, so that only the moving part is rasterized per pose.
+Memory is bounded by the covered samples, never (B, F, H, W): beyond ``max_samples`` samples
+the items are processed in chunks. A ``background`` rendering (e.g. the static part of the
+body, rendered once) can seed the z-buffer, so that only the moving part is rasterized per
+pose; ``face_subset`` then also limits the projection to that part's vertices. Triangles that
+cross the near plane are dropped, not clipped: tessellate geometry that reaches behind a camera.
 """
 
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import torch
@@ -122,9 +128,9 @@ _WORKSPACE: dict[tuple, torch.Tensor] = {}
 
 
 def _workspace(name: str, n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    """A reused internal buffer of >= n elements: a fresh 100 MB z-buffer per call costs more in
-    page faults than the z-buffer pass itself. Not for anything returned to the caller."""
-    k = (name, dtype, str(device))
+    """A reused internal buffer of >= n elements (one per thread): a fresh 100 MB z-buffer per
+    call costs more in page faults than the z-buffer pass itself. Never returned to callers."""
+    k = (name, dtype, str(device), threading.get_ident())
     buf = _WORKSPACE.get(k)
     if buf is None or buf.numel() < n:
         _WORKSPACE.pop(k, None)
@@ -235,9 +241,9 @@ def _rasterize(proj, faces, V, fsel, fids, cull_backfaces, background, znear, ep
         itemtri = torch.repeat_interleave(items)
         if itemtri.numel() > 0:
             itemstart = torch.cumsum(items, 0) - items
-            table, ibase = K_.kernel("item_setup")(G, itemtri, itemstart, H, W)
-            count, base, wlo = K_.kernel("row_spans")(table, ibase, W, float(eps))
-            dw = table[:, 9].contiguous()
+            *cols, ibase = K_.kernel("item_setup")(G, itemtri, itemstart, H, W, float(eps))
+            count, base, wlo = K_.kernel("row_spans")(tuple(cols), ibase, W)
+            dw = cols[8]
             won = _zbuffer(zbuf, count, base, wlo, dw, itemtri, max_samples)
 
     face_idx, bary, depth = _outputs(out, B, C, H, W, dt, dev)

@@ -28,6 +28,16 @@ from renderers.standin import random_poses, standin_body, standin_cameras
 RECT = (400, 300)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: on a shared 2-core machine, 2-thread OpenMP regions wait for a
+    descheduled worker at every op and small renders run 10-100x slower."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 # ---------------------------------------------------------------- reference (tests only)
 def reference_raster(verts, faces, K, R, t, origin, size, stride, cull=True, znear=1e-3):
     """float64 loop over triangles. Returns face (H, W), bary (H, W, 3), depth (H, W) and a mask
@@ -337,3 +347,18 @@ def test_compiled_kernels_match_eager():
     assert torch.equal(got.face_idx, ref.face_idx)
     assert torch.allclose(got.bary, ref.bary, atol=1e-6)
     assert torch.equal(on_bg.face_idx, ref.face_idx)
+
+
+def test_benchmark_quick_smoke(monkeypatch):
+    from renderers import benchmark
+
+    monkeypatch.setattr(benchmark, "RECT", (120, 90))  # a smaller rectangle: a smoke run
+    s = trimesh.creation.icosphere(2)
+    v = np.asarray(s.vertices) * np.array([0.25, 0.15, 0.85]) + np.array([0.0, 0.0, 0.85])
+    res = benchmark.run(quick=True, mesh=(v, np.asarray(s.faces)), B=3)
+    e = res["cpu_eager"]
+    for k in ("batched_stride1", "batched_stride2", "loop_stride2", "moving_on_static_stride2"):
+        assert e[k]["ms"] > 0
+    assert e["loop_ratio_stride2"] > 0 and e["moving_faces"] > 0
+    assert res["soft_coverage_cpu"]["forward_backward"]["ms"] > 0
+    assert res["machine"]["torch_threads"] >= 1

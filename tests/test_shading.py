@@ -24,6 +24,16 @@ from renderers.standin import random_poses, standin_body, standin_cameras
 RECT = (400, 300)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: on a shared 2-core machine, 2-thread OpenMP regions wait for a
+    descheduled worker at every op and small renders run 10-100x slower."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def sphere_scene(radius=0.2, centre=(0.03, -0.02, 1.5), sub=3):
     s = trimesh.creation.icosphere(sub)
     v = torch.tensor(s.vertices, dtype=torch.float32) * radius + torch.tensor(centre)

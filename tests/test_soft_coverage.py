@@ -13,6 +13,16 @@ from renderers.standin import standin_body, standin_cameras
 RECT = (400, 300)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: on a shared 2-core machine, 2-thread OpenMP regions wait for a
+    descheduled worker at every op and small renders run 10-100x slower."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def tiny_scene(dtype=torch.float64):
     """An icosahedron 0.1 m across, 1 m in front of a 12x10 px camera, off-centre so that no
     vertex or edge falls exactly on a pixel centre (where the distance is not differentiable)."""
