@@ -71,11 +71,12 @@ def _scene(device: torch.device, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     h, w = grid_shape(SIZE, STRIDE)
     colours = torch.rand(CAMERAS, h, w, 3, generator=g)
-    # Foreground models of every (camera, triangle): 25 random pixels each.
+    # Foreground models of every (camera, triangle): 10 random pixels each, 5 clusters (the cost
+    # of eq. 3 is the gather of all K clusters' weights, whatever they hold).
     nf = faces.shape[0]
-    px = torch.rand(CAMERAS * nf * 25, 3, generator=g)
-    region = torch.arange(CAMERAS * nf).repeat_interleave(25)
-    models = fit_colour_models(px, region, CAMERAS * nf, k=5, min_pixels_per_cluster=5)
+    px = torch.rand(CAMERAS * nf * 10, 3, generator=g)
+    region = torch.arange(CAMERAS * nf).repeat_interleave(10)
+    models = fit_colour_models(px, region, CAMERAS * nf, k=5, min_pixels_per_cluster=2)
     obs = FrameObservation(
         colours=colours, features=colour_features(colours), valid=torch.ones(CAMERAS, h, w, dtype=torch.bool),
         psi_b=torch.rand(CAMERAS, h, w, generator=g), fg_weights=models.weights.view(CAMERAS, nf, 5, 10),
@@ -138,7 +139,7 @@ def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None)
     """Measure E_opt calls (54 particles x 2 cameras) per second; optionally write JSON to ``out``."""
     dev = torch.device(device)
     sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
-    repeats = 3 if quick else 10
+    repeats = 1 if quick else 10
     faces, verts, offsets, obs, unit, radii, centre = _scene(dev)
     cfg = EnergyConfig()
     hop = make_hop_test(faces, cfg)
