@@ -8,8 +8,10 @@ particle, composited in the z-buffer, output buffers recycled), and soft coverag
 at 100x75 px. Eagerly and, unless ``quick``, with ``torch.compile``d kernels (compile time
 reported); on CUDA too when a GPU is present.
 
-Times are wall-clock milliseconds, the minimum over repeats (the machine may be shared; the
-median is reported too). Run ``python -m renderers.benchmark [--quick] [--out FILE]``.
+Times are wall-clock milliseconds, the minimum over repeats (the median too), and on CPU the
+process CPU time of the fastest repeat (``cpu_ms``): on a shared machine that, at one torch
+thread, is the honest figure. Run ``python -m renderers.benchmark [--quick] [--threads 1,2]
+[--out FILE]``.
 """
 
 from __future__ import annotations
@@ -46,16 +48,24 @@ def _cpu_name() -> str:
 
 
 def _timeit(fn, reps: int, device: torch.device) -> dict:
+    """Wall-clock ms (min and median) and, on CPU, the process CPU ms of the fastest repeat:
+    on a shared machine the wall clock counts other jobs' time slices, the CPU time does not
+    (with one torch thread it is what the wall clock would be on an idle machine)."""
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     fn()
     sync()
-    ts = []
+    ts, cs = [], []
     for _ in range(reps):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         fn()
         sync()
         ts.append((time.perf_counter() - t0) * 1e3)
-    return {"ms": round(min(ts), 3), "median_ms": round(statistics.median(ts), 3), "reps": reps}
+        cs.append((time.process_time() - c0) * 1e3)
+    out = {"ms": round(min(ts), 3), "median_ms": round(statistics.median(ts), 3), "reps": reps}
+    if device.type == "cpu":
+        out["cpu_ms"] = round(min(cs), 3)
+    return out
 
 
 class _Workload:
@@ -243,10 +253,16 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--B", type=int, default=54)
-    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: as set)")
+    ap.add_argument(
+        "--threads", default=None, help="torch threads, or a comma list to run once per count"
+    )
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     a = ap.parse_args(argv)
-    res = run(quick=a.quick, B=a.B, threads=a.threads)
+    counts = [int(x) for x in a.threads.split(",")] if a.threads else [None]
+    if len(counts) == 1:
+        res = run(quick=a.quick, B=a.B, threads=counts[0])
+    else:
+        res = {f"threads_{n}": run(quick=a.quick, B=a.B, threads=n) for n in counts}
     text = json.dumps(res, indent=2)
     print(text)
     if a.out is not None:

@@ -135,31 +135,6 @@ def check_cameras(
     return Cameras(K, R, t, origin, size, stride, grid_shape(size, stride))
 
 
-def to_camera(verts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """World (B, V, 3) -> camera (B, C, V, 3) with ``x_cam = R x + t``."""
-    return torch.einsum("bcij,bvj->bcvi", R, verts) + t.unsqueeze(2)
-
-
-def project_to_grid(
-    xc: torch.Tensor, K: torch.Tensor, origin: torch.Tensor, stride: int, eps: float = 1e-12
-) -> torch.Tensor:
-    """Camera points (B, C, V, 3) -> output-grid coordinates (B, C, V, 2) as (col, row).
-
-    Grid coordinate (j, i) is image point (x0 + j * stride, y0 + i * stride): integers are the
-    sample positions. Points at z <= 0 get meaningless values; callers cull them by depth.
-    """
-    z = xc[..., 2:3]
-    # sign-preserving guard: z = 0 only happens for vertices that culling drops anyway
-    zs = torch.where(z.abs() < eps, torch.full_like(z, eps), z)
-    p = torch.einsum("bcij,bcvj->bcvi", K[..., :2, :], xc)
-    u = p[..., 0:1] / zs
-    v = p[..., 1:2] / zs
-    o = origin.to(xc.dtype)
-    gx = (u - o[:, 0].view(1, -1, 1, 1)) / stride
-    gy = (v - o[:, 1].view(1, -1, 1, 1)) / stride
-    return torch.cat([gx, gy], dim=-1)
-
-
 def pixel_grid(origin: torch.Tensor, size: tuple[int, int], stride: int, dtype=torch.float32):
     """Image coordinates (C, H, W, 2) as (x, y) of every output pixel."""
     H, W = grid_shape(size, stride)

@@ -166,7 +166,8 @@ def row_spans(cols: tuple[torch.Tensor, ...], base: torch.Tensor, W: int):
     hi = torch.minimum(torch.addcmul(col[4], col[5], dy), torch.addcmul(col[6], col[7], dy))
     lo = lo.clamp(0.0, W + 1.0).ceil()
     hi = torch.minimum(hi, col[11]).clamp_min(-2.0).floor()
-    n = torch.where(g <= col[12], (hi - lo + 1.0).clamp_min(0.0), 0.0)
+    n = hi - lo + 1.0
+    n = torch.where((g <= col[12]) & (n > 0), n, 0.0)  # also 0 for a nan from a sliver's bounds
     wlo = torch.addcmul(torch.addcmul(col[10], col[8], lo), col[9], dy)
     gi = torch.arange(ROW_GROUP, device=base.device)
     pix0 = base.unsqueeze(1) + gi * W + lo.to(torch.int64)
