@@ -353,3 +353,41 @@ def test_key_frames():
     assert select_key_frames(100, KeyFrameConfig(frames=[70, 5, 5])) == [5, 70]
     assert nearest_key_frame(30, [5, 70]) == 5 and nearest_key_frame(50, [5, 70]) == 70
     assert nearest_key_frame(10, [0, 20]) == 0  # tie: the earlier
+
+
+# --------------------------------------------------------------------------- on a synthetic handheld take
+
+
+def _take_frame(take, path, name, t):
+    """Undistorted frame (H, W, 3) in [0, 1] and the actor's true mask (H, W) of timeline frame t."""
+    from mocap.cameras import undistort_image
+
+    img = torch.from_numpy(take.frame(name, t)).float() / 255.0
+    m = cv2.imread(str(path / "gt" / "masks" / name / f"{take.video_frame(name, t):06d}.png"), cv2.IMREAD_GRAYSCALE)
+    raw = take.raw_cameras[name]
+    if raw.has_distortion:
+        m = undistort_image(m, raw, take.cameras[name], interpolation=cv2.INTER_NEAREST)
+    return img, torch.from_numpy(m > 0)
+
+
+def test_warp_on_a_synthetic_handheld_take(tiny_take):
+    """Key frame t = 0 warped to t = 5 of phone cameras with shake: the plate matches the current
+    frame's background (everything but the actor) better than the unwarped key frame does, and
+    so does psi_b."""
+    from mocap.take import Take
+
+    take = Take.open(tiny_take)
+    for name in take.names:
+        key, mk = _take_frame(take, tiny_take, name, 0)
+        cur, mt = _take_frame(take, tiny_take, name, 5)
+        model = fit_background_model(key, mk)
+        res = warp_background_grid(model, key, cur, mk, mt)
+        assert res.warped and res.n_inliers >= 50
+        plate, hole = background_plate(key, mk, model.verts, res.verts, model.tris)
+        bg = ~torch.from_numpy(cv2.dilate(mt.numpy().astype(np.uint8), np.ones((7, 7), np.uint8)) > 0)
+        err = (plate - cur).abs().mean(-1)[bg & ~hole].median()
+        err_none = (key - cur).abs().mean(-1)[bg & ~hole].median()
+        assert err < 0.6 * err_none, (name, float(err), float(err_none))
+        psi = background_distance(model, cur, res.verts)[bg].median()
+        psi_none = background_distance(model, cur)[bg].median()
+        assert psi < psi_none, name
