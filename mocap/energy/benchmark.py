@@ -135,8 +135,30 @@ def _timed(fns: dict, repeats: int, sync) -> dict:
     return best
 
 
+def _measure(fns_raster, fns_energy, repeats: int, sync) -> dict:
+    raster_s = _timed(fns_raster, repeats, sync)["raster"] if fns_raster else None
+    with torch.no_grad():
+        best = _timed(fns_energy, repeats, sync)
+    rest_s = best["full"]
+    call_s = rest_s + (raster_s or 0.0)
+    return {
+        "raster_ms_per_call": None if raster_s is None else 1e3 * raster_s,
+        "non_raster_ms_per_call": 1e3 * rest_s,
+        "model_view_ms": 1e3 * best["mv"],
+        "view_view_ms": 1e3 * best["vv"],
+        "energy_evals_per_s": 1.0 / call_s,  # calls of 54 particles x 2 cameras
+        "poses_per_s": PARTICLES / call_s,
+        "non_raster_evals_per_s": 1.0 / rest_s,
+    }
+
+
 def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None) -> dict:
-    """Measure E_opt calls (54 particles x 2 cameras) per second; optionally write JSON to ``out``."""
+    """Measure E_opt calls (54 particles x 2 cameras) per second; optionally write JSON to ``out``.
+
+    On the CPU the full run measures at torch's thread count and at one thread (on a shared
+    machine one thread is often faster); the top-level figures are the faster run's, and
+    ``by_threads`` holds both.
+    """
     dev = torch.device(device)
     sync = (lambda: torch.cuda.synchronize()) if dev.type == "cuda" else (lambda: None)
     repeats = 1 if quick else 10
@@ -149,27 +171,27 @@ def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None)
 
         raster = getattr(renderers, "rasterize", None)
         points_fn = getattr(renderers, "points_under_pixels", None)
-        if raster is None or points_fn is None:
+        if not callable(raster) or not callable(points_fn):
             raster = None
     except ImportError:
         raster = None
     result: dict = {
         "particles": PARTICLES, "cameras": CAMERAS, "triangles": int(faces.shape[0]),
         "window_full_res": list(SIZE), "stride": STRIDE, "grid": list(obs.shape),
-        "device": str(dev), "threads": torch.get_num_threads(),
+        "device": str(dev),
     }
     fv, fa = faces.to(dev), verts.to(dev)
+    fns_raster = {}
     if raster is not None:
         def rast():
             fr = raster(fa, fv, obs.K, obs.R, obs.t, obs.origin, size=obs.size, stride=obs.stride)
             return fr, points_fn(fr, fa, fv)
 
-        raster_s = _timed({"raster": rast}, repeats, sync)["raster"]
+        fns_raster = {"raster": rast}
         frags, points = rast()
         face_idx = frags.face_idx
         result["fragments"] = "renderers.rasterize"
     else:
-        raster_s = None
         face_idx, points = _analytic_fragments(obs, faces, unit, radii, centre, offsets)
         face_idx, points = face_idx.to(dev), points.to(dev)
         result["fragments"] = "analytic ellipsoids (renderers.rasterize not available)"
@@ -184,19 +206,21 @@ def run(quick: bool = False, device: str = "cpu", out: str | Path | None = None)
     def full():
         return energy_opt(face_idx, points, obs, cfg, hop)
 
-    with torch.no_grad():
-        best = _timed({"mv": mv, "vv": vv, "full": full}, repeats, sync)
-    mv_s, vv_s, rest_s = best["mv"], best["vv"], best["full"]
-    call_s = rest_s + (raster_s or 0.0)
-    result.update({
-        "raster_ms_per_call": None if raster_s is None else 1e3 * raster_s,
-        "non_raster_ms_per_call": 1e3 * rest_s,
-        "model_view_ms": 1e3 * mv_s,
-        "view_view_ms": 1e3 * vv_s,
-        "energy_evals_per_s": 1.0 / call_s,  # calls of 54 particles x 2 cameras
-        "poses_per_s": PARTICLES / call_s,
-        "non_raster_evals_per_s": 1.0 / rest_s,
-    })
+    fns_energy = {"mv": mv, "vv": vv, "full": full}
+    default = torch.get_num_threads()
+    counts = [default] if quick or dev.type != "cpu" or default == 1 else [default, 1]
+    by_threads = {}
+    try:
+        for n in counts:
+            torch.set_num_threads(n)
+            by_threads[str(n)] = _measure(fns_raster, fns_energy, repeats, sync)
+    finally:
+        torch.set_num_threads(default)
+    best_n = min(by_threads, key=lambda k: 1.0 / by_threads[k]["energy_evals_per_s"])
+    result["threads"] = int(best_n)
+    result.update(by_threads[best_n])
+    if len(by_threads) > 1:
+        result["by_threads"] = by_threads
     if out is not None:
         p = Path(out)
         p.parent.mkdir(parents=True, exist_ok=True)
