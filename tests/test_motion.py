@@ -69,14 +69,15 @@ def test_drive_shapes_and_floor(driven):
 
 
 def test_drive_follows_bvh_bone_directions(clip60, driven):
-    """Every limb bone of the driven anny rig points where the BVH bone points."""
+    """Every limb bone of the driven anny rig points where the BVH bone points, and so does the hip line."""
     drv, body = driven
     sub = clip60.frames(slice(0, 24, 4))
     _, P = sub.world()
     ci = {n: k for k, n in enumerate(sub.names)}
     bi = {n: k for k, n in enumerate(body.bone_names)}
     for a, b in [("LeftArm", "LeftForeArm"), ("LeftForeArm", "LeftHand"), ("RightArm", "RightForeArm"),
-                 ("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"), ("RightLeg", "RightFoot"), ("Spine", "Spine1")]:
+                 ("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"), ("RightLeg", "RightFoot"),
+                 ("RightUpLeg", "LeftUpLeg")]:  # the last pair: the pelvis' hip line
         d_bvh = P[:, ci[b]] - P[:, ci[a]]
         d_anny = (body.heads[:, bi[b]] - body.heads[:, bi[a]]).numpy()
         cos = (d_bvh * d_anny).sum(-1) / np.linalg.norm(d_bvh, axis=-1) / np.linalg.norm(d_anny, axis=-1)

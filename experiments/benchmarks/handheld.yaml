@@ -34,12 +34,14 @@ tiers:
     width: 480
     height: 270
     max_frames: 30
+    max_offset: 10
   dev:
     note: ablations on the 2-core CPU, at most 100 frames at 480x270
     takes: [walk, karate, shadows]
     width: 480
     height: 270
     max_frames: 100
+    max_offset: 20
   full:
     note: the benchmark
     takes: [walk, run, jump, backflip, karate, dance, turn, kick, shadows]

@@ -10,9 +10,12 @@ local angles::
 with Q_c the BVH joint's world rotation, R_c anny's rest bone frame and C_c the smallest
 rotation that turns anny's rest bone direction onto the BVH's rest bone direction (both measured
 between the same two joints). anny's ``world-orient`` parameterisation then keeps anny's bone
-lengths (heads follow their parents). Bones whose BVH rest direction is the subject's build
-rather than a pose (:data:`RIGID_WITH_PARENT`) take their parent's C instead. The root path is scaled by the ratio of the leg lengths
+lengths (heads follow their parents). Bones whose BVH rest direction is a convention or the
+subject's build rather than a pose (:data:`KEEP_ANNY_REST`: spine, neck, hands...) take their
+parent's C instead, so anny keeps its natural spine curve. The root path is scaled by the ratio of the leg lengths
 so that strides fit the body, and the body is set on the floor (z = 0) from its lowest points.
+The pelvis itself is oriented from its landmarks (hip joints, base of the spine), see
+:meth:`AnnyDriver.pelvis_orientation`.
 """
 
 from __future__ import annotations
@@ -31,18 +34,25 @@ from mocap.motion.clip import Clip
 class DrivenBody(NamedTuple):
     """The true posed anny body for T frames (world, metres, z up, standing on z = 0).
 
-    vertices: (T, N, 3) full anny mesh; heads, tails: (T, 31, 3) bone ends; bone_names: (31,).
+    vertices: (T, N, 3) full anny mesh; heads, tails: (T, 31, 3) bone ends; bone_names: (31,);
+    pelvis_R: (T, 3, 3) world rotation of the pelvis (Hips bone) from its rest.
     """
 
     vertices: torch.Tensor
     heads: torch.Tensor
     tails: torch.Tensor
     bone_names: list[str]
+    pelvis_R: torch.Tensor
 
 
-#: Bones whose BVH rest direction is the capture subject's build, not a pose (pelvis to hip
-#: joint, chest to shoulder, the thumbs): they keep anny's own build and move with their parent.
-RIGID_WITH_PARENT = ("LHipJoint", "RHipJoint", "LeftShoulder", "RightShoulder", "LThumb", "RThumb")
+#: Bones whose BVH rest direction is the capture skeleton's convention or build, not a pose: the
+#: spine and neck (vertical in the CMU rest, curved in a real back and in anny), pelvis to hip
+#: joint, chest to shoulder, the hands and fingers. They keep anny's own rest shape: they take
+#: their parent's correction, so only the clip's rotations relative to the parent act on them.
+#: The limbs (arms, legs, feet) are aligned: their rest directions differ by a pose (T vs A).
+KEEP_ANNY_REST = ("LHipJoint", "RHipJoint", "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head",
+                  "LeftShoulder", "RightShoulder", "LeftHand", "RightHand", "LeftFingerBase",
+                  "RightFingerBase", "LeftHandFinger1", "RightHandFinger1", "LThumb", "RThumb")
 
 
 def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -102,7 +112,11 @@ class AnnyDriver:
         C = np.broadcast_to(np.eye(3), (len(self.bone_names), 3, 3)).copy()
         have = np.zeros(len(self.bone_names), dtype=bool)
         for c, name in enumerate(self.bone_names):
-            if name not in cidx or name in RIGID_WITH_PARENT:
+            if c == 0:  # the pelvis: from its landmarks (see pelvis_orientation)
+                C[0] = self._pelvis_frames(clip, clip.rest_positions()[None])[0] @ self._anny_pelvis_frame().T
+                have[0] = True
+                continue
+            if name not in cidx or name in KEEP_ANNY_REST:
                 continue
             a = b = None
             k = c
@@ -142,16 +156,46 @@ class AnnyDriver:
     def world_orientations(self, clip: Clip) -> np.ndarray:
         """(T, 31, 3, 3) world rotation G_c(t) (rest to posed) of every anny bone."""
         cidx = {n: k for k, n in enumerate(clip.names)}
-        Q, _ = clip.world()
+        Q, P = clip.world()
         C = self.rest_corrections(clip)
         T = clip.num_frames
         G = np.empty((T, len(self.bone_names), 3, 3))
         for c, name in enumerate(self.bone_names):
-            if name in cidx:
+            if c == 0:
+                G[:, 0] = self.pelvis_orientation(clip, P)
+            elif name in cidx:
                 G[:, c] = Q[:, cidx[name]] @ C[c]
             else:
                 G[:, c] = G[:, self.bone_parents[c]]
         return G
+
+    def pelvis_orientation(self, clip: Clip, P: np.ndarray) -> np.ndarray:
+        """(T, 3, 3) pelvis rotation from the pelvis' own landmarks, not from the root's rotation.
+
+        Captures differ in how their root is oriented relative to the pelvis (CMU subject 05's
+        root is pitched 30 degrees against its spine); the hip joints and the base of the spine
+        are what a pelvis is. Frame: x along the hips (right to left), z from their middle to the
+        spine joint, made orthonormal; the rotation maps anny's rest frame onto the clip's.
+        """
+        return self._pelvis_frames(clip, P) @ self._anny_pelvis_frame().T
+
+    @staticmethod
+    def _frame(left: np.ndarray, right: np.ndarray, spine: np.ndarray) -> np.ndarray:
+        x = left - right
+        x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+        up = spine - (left + right) / 2
+        z = up - (up * x).sum(-1, keepdims=True) * x
+        z = z / np.linalg.norm(z, axis=-1, keepdims=True)
+        return np.stack([x, np.cross(z, x), z], axis=-1)  # columns x, y, z
+
+    def _pelvis_frames(self, clip: Clip, P: np.ndarray) -> np.ndarray:
+        ci = clip.index
+        return self._frame(P[:, ci("LeftUpLeg")], P[:, ci("RightUpLeg")], P[:, ci("Spine")])
+
+    def _anny_pelvis_frame(self) -> np.ndarray:
+        bi = {n: k for k, n in enumerate(self.bone_names)}
+        h = self.rest_heads
+        return self._frame(h[bi["LeftUpLeg"]], h[bi["RightUpLeg"]], h[bi["Spine"]])
 
     # ------------------------------------------------------------------ posing
     @torch.no_grad()
@@ -186,7 +230,8 @@ class AnnyDriver:
         lowest = verts[..., 2].min(dim=1).values
         dz = -float(torch.quantile(lowest, floor_quantile))
         shift = torch.tensor([0.0, 0.0, dz], dtype=torch.float64)
-        return DrivenBody(verts + shift, heads + shift, tails + shift, self.bone_names)
+        return DrivenBody(verts + shift, heads + shift, tails + shift, self.bone_names,
+                          torch.as_tensor(G[:, 0], dtype=torch.float64))
 
 
 def joint_positions(body: DrivenBody) -> torch.Tensor:

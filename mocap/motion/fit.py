@@ -135,6 +135,7 @@ def fit_poses(
     iterations: int = 12,
     first_iterations: int = 60,
     progress=None,
+    start: torch.Tensor | None = None,
 ) -> PoseFit:
     """Fit the 39 DoFs to every frame of a true body.
 
@@ -144,12 +145,29 @@ def fit_poses(
         joint_weight: weight of a joint's squared error relative to a vertex's.
         iterations: LM iterations per frame after the first; first_iterations for frame 0.
         progress: optional callable(n) called after each frame (a tqdm update).
+        start: (39,) starting pose of frame 0 (e.g. :func:`root_start` from the true pelvis);
+            default: a rigid alignment of the torso joints.
     """
     with single_thread():
-        return _fit(model, vertices, joints, joint_weight, iterations, first_iterations, progress)
+        return _fit(model, vertices, joints, joint_weight, iterations, first_iterations, progress, start)
 
 
-def _fit(model, vertices, joints, joint_weight, iterations, first_iterations, progress) -> PoseFit:
+def root_start(model: BodyModel, pelvis_R: torch.Tensor, pelvis_p: torch.Tensor) -> torch.Tensor:
+    """(39,) pose with the global DoFs of a known pelvis rotation (3, 3) and pelvis centre (3,).
+
+    With the true rig's pelvis this starts the fit in the right basin even when the torso is
+    bent far (a rigid fit of torso points tilts the pelvis then, and the fit stays there).
+    """
+    from scipy.spatial.transform import Rotation
+
+    c = model.skeleton.root_center.double()
+    pose = torch.zeros(39, dtype=model.dtype)
+    pose[:3] = (pelvis_p.double() - c).to(model.dtype)  # x -> R (x - c) + c + t maps c to c + t
+    pose[3:6] = torch.as_tensor(Rotation.from_matrix(pelvis_R.double().numpy()).as_rotvec(), dtype=model.dtype)
+    return pose
+
+
+def _fit(model, vertices, joints, joint_weight, iterations, first_iterations, progress, start=None) -> PoseFit:
     dt = torch.float64
     model64 = model.to(dtype=dt)
     V = vertices.to(dt)
@@ -158,7 +176,7 @@ def _fit(model, vertices, joints, joint_weight, iterations, first_iterations, pr
     poses = torch.zeros(T, 39, dtype=dt)
     res = np.zeros(T)
     jres = np.zeros(T)
-    pose = rigid_start(model64, Jt[0]).to(dt)
+    pose = (rigid_start(model64, Jt[0]) if start is None else start).to(dt)
     sw = float(np.sqrt(joint_weight))
     lower, upper = model64.skeleton.lower, model64.skeleton.upper
     vjac = _VertexJacobian(model64)

@@ -72,19 +72,3 @@ def bake_2d(noise: ValueNoise, size: int, octaves: int = 4) -> torch.Tensor:
     g = torch.arange(size, dtype=torch.float32) * (P / size)
     q = torch.stack(torch.meshgrid(g, g, indexing="xy"), -1)  # (size, size, 2) = (x, y)
     return fbm(noise, q, octaves=octaves)
-
-
-def smooth_signal(rng: np.random.Generator, n: int, dt: float, freqs: tuple[float, ...], amps: tuple[float, ...],
-                  dims: int = 1) -> np.ndarray:
-    """Sum of sinusoids with random phases and slightly random frequencies: (n, dims).
-
-    Handheld shake and slow drifts: each (frequency in Hz, amplitude) pair adds
-    ``amp * sin(2 pi f' t + phase)`` with f' within 20 % of f, independently per dimension.
-    """
-    t = np.arange(n) * dt
-    out = np.zeros((n, dims))
-    for f, a in zip(freqs, amps):
-        ff = f * rng.uniform(0.8, 1.2, dims)
-        ph = rng.uniform(0, 2 * np.pi, dims)
-        out += a * np.sin(2 * np.pi * ff[None] * t[:, None] + ph[None])
-    return out

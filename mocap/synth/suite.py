@@ -28,7 +28,7 @@ import yaml
 from mocap.errors import ConfigError
 from mocap.synth.take import SynthConfig, synthesize
 
-_FIELDS = {f.name for f in dataclasses.fields(SynthConfig)} - {"name", "extra"}
+_FIELDS = {f.name for f in dataclasses.fields(SynthConfig)} - {"name"}
 _TIER_KEYS = _FIELDS | {"takes", "max_frames", "note"}
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -57,7 +57,6 @@ class SynthConfig:
     max_offset: int = 30
     phenotype: dict | None = None
     name: str = ""
-    extra: dict = field(default_factory=dict)
 
     def check(self) -> "SynthConfig":
         if self.cameras not in (1, 2, 3):
