@@ -275,3 +275,35 @@ def load_config(
 def save_config(cfg: Any, path: str | Path) -> None:
     """Write the fully resolved config as YAML (what ``load_config`` reads back)."""
     Path(path).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+
+
+def commented_yaml(cfg: Any, header: str = "") -> str:
+    """YAML of a config with each field's doc and source (paper / chosen) as a comment."""
+    docs = field_docs(type(cfg))
+    lines = [f"# {h}" for h in header.splitlines()] if header else []
+
+    def emit(obj: Any, prefix: str, indent: int) -> None:
+        try:  # the class's own defaults: a "paper" number changed here is no longer the paper's
+            plain = type(obj)()
+        except TypeError:
+            plain = None
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            key = prefix + f.name
+            doc, source = docs.get(key, ("", "chosen"))
+            if source == "paper" and plain is not None and not dataclasses.is_dataclass(value):
+                base = getattr(plain, f.name)
+                if to_dict(base) != to_dict(value):
+                    source = f"chosen here; paper: {to_dict(base)}"
+            pad = "  " * indent
+            if dataclasses.is_dataclass(value):
+                lines.append(f"{pad}{f.name}:  # {doc}")
+                emit(value, key + ".", indent + 1)
+                continue
+            text = yaml.safe_dump({f.name: to_dict(value)}, default_flow_style=True, width=10_000).strip()
+            if text.startswith("{") and text.endswith("}"):
+                text = text[1:-1]
+            lines.append(f"{pad}{text}  # [{source}] {doc}")
+
+    emit(cfg, "", 0)
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,98 @@
+"""The full config of a tracking run: one typed section per stage of the pipeline.
+
+``experiments/configs/paper.yaml`` spells out the paper's settings; every field documents
+whether its number is the paper's or chosen here (see :func:`mocap.config.field_docs`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from mocap.appearance import BackgroundModelConfig, ForegroundModelConfig
+from mocap.appearance.keyframes import KeyFrameConfig
+from mocap.appearance.warp import WarpConfig
+from mocap.body.partition import DEFAULT_PARTITION
+from mocap.config import param
+from mocap.energy import EnergyConfig
+from mocap.optimize import ISAConfig, RefineConfig
+from mocap.track.window import WindowConfig
+
+
+@dataclass
+class BodyConfig:
+    """The character model."""
+
+    triangles: int = param(5000, "triangles of the decimated anny mesh (~5000 in the paper)", "paper")
+
+
+@dataclass
+class SamplerConfig:
+    """Hierarchical interacting simulated annealing (paper section 4.2)."""
+
+    enabled: bool = param(True, "run ISA (off: gradient refinement only, the paper's Fig. 12 baseline)", "paper")
+    isa: ISAConfig = param(
+        ISAConfig(estimate="best", spread_joint=0.06, spread_translation=0.02, spread_global_rotation=0.03),
+        "annealing, resampling and mutation settings (spreads sized to 60 fps inter-frame motion)",
+    )
+    partition: dict[str, list[str]] = param(
+        DEFAULT_PARTITION, "stages in order: name -> DoF names or prefixes (global+torso first)", "paper"
+    )
+    prior_weight: float = param(
+        0.02, "weight of a Gaussian pull toward the predicted pose in the sampled energy, in units of "
+        "the initial spreads (0 = the paper: no prior in E_opt)", "chosen"
+    )
+
+
+@dataclass
+class LossConfig:
+    """Detection of tracking loss and re-initialization."""
+
+    enabled: bool = param(True, "judge each frame and re-initialize lost ones", "chosen")
+    energy_ratio: float = param(1.35, "lost when E_opt exceeds its running median by this factor", "chosen")
+    history: int = param(10, "frames in the running median", "chosen")
+    reinit_spread: float = param(2.5, "spread multiplier of the re-initialization's wider sampling", "chosen")
+
+
+#: The paper's own choices where our defaults differ (``experiments/configs/paper.yaml``).
+#: Our defaults differ in three measured ways: eq. (3)'s squared Mahalanobis distance capped at
+#: tau = 1 saturates on real textures (a pixel of its own cluster scores ~2.4 at the median), so
+#: we scale it by 1/9 (cap near 3 sigma); the ISA estimate is the best particle rather than the
+#: weighted mean; and a weak Gaussian prior toward the prediction keeps DoFs the images barely
+#: constrain from random-walking.
+PAPER_OVERRIDES: tuple[str, ...] = (
+    "background.distance_scale=1.0",
+    "foreground.distance_scale=1.0",
+    "sampler.isa.estimate=weighted_mean",
+    "sampler.prior_weight=0.0",
+)
+
+
+@dataclass
+class TrackConfig:
+    """Everything a tracking run uses; saved resolved as OUT/config.yaml."""
+
+    seed: int = param(0, "seed of every random choice (same seed, same result)", "chosen")
+    device: Literal["auto", "cpu", "cuda"] = param("auto", "where the tensors live", "chosen")
+    body: BodyConfig = param(BodyConfig(), "character model")
+    keyframes: KeyFrameConfig = param(
+        KeyFrameConfig(count=1, frames=[0]), "key frames of the appearance models (first frame by default)"
+    )
+    background: BackgroundModelConfig = param(
+        BackgroundModelConfig(distance_scale=9.0), "background grid models (eq. 3 capped near 3 sigma)"
+    )
+    use_background: bool = param(True, "with a background model (off: psi_b = tau, Fig. 11 baseline)", "paper")
+    warp: WarpConfig = param(WarpConfig(), "as-similar-as-possible background warping")
+    foreground: ForegroundModelConfig = param(
+        ForegroundModelConfig(distance_scale=9.0), "per-triangle foreground models (eq. 3 capped near 3 sigma)"
+    )
+    energy: EnergyConfig = param(EnergyConfig(), "E_opt terms and weights")
+    window: WindowConfig = param(WindowConfig(), "bounding rectangles and pixel stride")
+    sampler: SamplerConfig = param(SamplerConfig(), "hierarchical ISA")
+    refine: RefineConfig = param(RefineConfig(), "gradient refinement, eqs. (8)-(10)")
+    use_refine: bool = param(True, "run the gradient refinement after sampling", "paper")
+    loss: LossConfig = param(LossConfig(), "tracking-loss detection")
+    prediction: Literal["ar", "previous"] = param(
+        "ar", "starting pose: AR(3) extrapolation of the last poses, or the previous pose", "chosen"
+    )
+    checkpoint_every: int = param(5, "frames between checkpoints", "chosen")

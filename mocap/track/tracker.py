@@ -1,0 +1,165 @@
+"""The per-frame tracker (paper section 4): predict, window, sample, refine, judge.
+
+For frame t: start from the AR(3) prediction of the previous poses; take each camera's bounding
+rectangle from the previous silhouette moved by the mean optical flow; build the frame's
+observation (colours, psi_b from the warped background model, foreground models); optimize
+E_opt by hierarchical ISA, every iteration's particles scored in one batched call; refine by
+gradients (contour data term + L1/AR(3) prior); judge the frame and re-initialize it when lost.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+
+from mocap.body import BodyModel
+from mocap.body.partition import resolve_partition
+from mocap.cameras import project
+from mocap.energy import PoseEnergy, build_observation
+from mocap.optimize import hierarchical_isa, initial_spreads, refine_pose
+from mocap.optimize.regularizer import ar_prediction
+from mocap.take import Take
+from mocap.track.appearance import TakeAppearance
+from mocap.track.config import TrackConfig
+from mocap.track.window import mean_flow, project_bbox, windows
+
+
+@dataclass
+class FrameResult:
+    """What the tracker keeps of one frame."""
+
+    t: int
+    pose: torch.Tensor  # (39,)
+    uncertainty: torch.Tensor  # (39,) particle spread of the last ISA iteration
+    energy: float
+    lost: bool
+    recovered: bool
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class Tracker:
+    """Tracks a take frame by frame with fixed appearance models."""
+
+    def __init__(self, take: Take, model: BodyModel, appearance: TakeAppearance, cfg: TrackConfig, generator: torch.Generator):
+        self.take = take
+        self.model = model
+        self.appearance = appearance
+        self.cfg = cfg
+        self.generator = generator
+        self.stages = resolve_partition(cfg.sampler.partition)
+        self.spreads = initial_spreads(cfg.sampler.isa, model.dtype)
+        self._prev_gray: dict[str, np.ndarray] = {}
+        self._energy_history: list[float] = []
+
+    # ------------------------------------------------------------------ per-frame inputs
+    def _gray(self, name: str, t: int) -> np.ndarray:
+        return cv2.cvtColor(self.take.frame(name, t), cv2.COLOR_RGB2GRAY)
+
+    def frame_windows(self, t: int, prev_pose: torch.Tensor, prev_t: int | None):
+        """Bounding rectangles of frame t from the pose at prev_t (or t) and the mean flow."""
+        cams_prev = self.take.cameras.stack(self.take.camera_frames(prev_t if prev_t is not None else t))
+        verts = self.model.vertices(prev_pose[None])[0]
+        uv, depth = project(verts[None], cams_prev.K, cams_prev.R, cams_prev.t)  # (C, V, 2)
+        boxes = project_bbox(uv, depth > 0)
+        wcfg = self.cfg.window
+        if wcfg.use_flow and prev_t is not None and prev_t != t:
+            idx = torch.linspace(0, verts.shape[0] - 1, wcfg.flow_points).long()
+            for c, name in enumerate(self.take.names):
+                g0 = self._gray(name, prev_t)
+                g1 = self._gray(name, t)
+                pts = uv[c, idx].numpy()
+                H, W = g0.shape
+                inside = (pts[:, 0] >= 0) & (pts[:, 0] < W) & (pts[:, 1] >= 0) & (pts[:, 1] < H)
+                d = mean_flow(g0, g1, pts[inside])
+                boxes[c] += torch.tensor([d[0], d[1], d[0], d[1]], dtype=boxes.dtype)
+        cam0 = self.take.cameras[0]
+        return windows(boxes, (cam0.height, cam0.width), wcfg)
+
+    def observation(self, t: int, rects, size, origin, prev_pose: torch.Tensor):
+        cams = self.take.cameras.stack(self.take.camera_frames(t))
+        imgs = self.take.frames(t)
+        images = [torch.from_numpy(im).float() / 255.0 for im in imgs]
+        psi_b = None
+        if self.appearance.backgrounds is not None:
+            psi_b = []
+            # where the character may be now (left out of the warp's features): the window
+            for c, name in enumerate(self.take.names):
+                mask = np.zeros(imgs[c].shape[:2], bool)
+                x0, y0, x1, y1 = [int(v) for v in rects[c]]
+                mask[y0:y1, x0:x1] = True
+                fb = self.appearance.backgrounds[name].for_frame(t, images[c], mask, roi=(x0, y0, x1, y1))
+                psi_b.append(fb.psi_b)
+        return build_observation(
+            images, origin, size, self.cfg.window.stride, cams.K.float(), cams.R.float(), cams.t.float(),
+            self.appearance.foreground, psi_b, rects=rects, tau=self.cfg.energy.tau,
+        ), cams, imgs
+
+    # ------------------------------------------------------------------ one frame
+    def predict(self, history: list[torch.Tensor]) -> torch.Tensor:
+        if self.cfg.prediction == "previous" or len(history) < 2:
+            return history[-1].clone()
+        return self.model.clamp(ar_prediction(history, tuple(self.cfg.refine.ar_coeffs)))
+
+    def track_frame(self, t: int, history: list[torch.Tensor], prev_t: int | None) -> FrameResult:
+        """Optimize frame t given the poses of the previous frames (oldest first)."""
+        secs: dict[str, float] = {}
+        t0 = time.perf_counter()
+        start = self.predict(history)
+        rects, size, origin = self.frame_windows(t, history[-1], prev_t)
+        obs, cams, imgs = self.observation(t, rects, size, origin, history[-1])
+        energy = PoseEnergy(self.model.faces, obs, self.cfg.energy)
+        secs["observation"] = time.perf_counter() - t0
+
+        prior_w = self.cfg.sampler.prior_weight
+        spreads = self.spreads
+
+        def energy_of(poses: torch.Tensor) -> torch.Tensor:
+            e = energy(self.model.vertices(poses)).total
+            if prior_w > 0:  # keeps DoFs the images barely constrain from random-walking
+                e = e + prior_w * (((poses - start) / spreads) ** 2).mean(-1)
+            return e
+
+        pose, spread = start, torch.zeros(39, dtype=start.dtype)
+        t1 = time.perf_counter()
+        if self.cfg.sampler.enabled:
+            pose, spread, _ = self._sample(energy_of, start, 1.0)
+        secs["sampling"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        if self.cfg.use_refine:
+            res = refine_pose(self.model, pose, cams, imgs, history, self.cfg.refine)
+            refined = res.pose
+            # keep the refinement only when it does not break the appearance energy badly
+            e_s, e_r = energy_of(torch.stack([pose, refined])).tolist()
+            if e_r <= e_s * 1.02 or not self.cfg.sampler.enabled:
+                pose = refined
+        secs["refinement"] = time.perf_counter() - t2
+        e = float(energy_of(pose[None])[0])
+        lost = recovered = False
+        if self.cfg.loss.enabled and self.cfg.sampler.enabled and len(self._energy_history) >= 3:
+            level = float(np.median(self._energy_history[-self.cfg.loss.history:]))
+            if e > self.cfg.loss.energy_ratio * level:
+                lost = True
+                t3 = time.perf_counter()
+                cand, cspread, _ = self._sample(energy_of, history[-1], self.cfg.loss.reinit_spread)
+                ec = float(energy_of(cand[None])[0])
+                if ec < e:
+                    pose, spread, e = cand, cspread, ec
+                recovered = e <= self.cfg.loss.energy_ratio * level
+                secs["reinit"] = time.perf_counter() - t3
+        self._energy_history.append(e)
+        secs["raster"] = energy.timings["raster"]
+        secs["energy"] = energy.timings["energy"]
+        secs["total"] = time.perf_counter() - t0
+        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs)
+
+    def _sample(self, energy_of, start: torch.Tensor, scale: float):
+        lower = self.model.skeleton.lower
+        upper = self.model.skeleton.upper
+        return hierarchical_isa(
+            energy_of, start, self.stages, self.cfg.sampler.isa, self.generator,
+            self.spreads * scale, lower=lower, upper=upper,
+        )
