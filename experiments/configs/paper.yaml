@@ -42,7 +42,7 @@ foreground:  # per-triangle foreground models (eq. 3 capped near 3 sigma)
   distance_scale: 1.0  # [paper] divides eq. (3)'s quadratic form; keep equal for background and foreground
   boundary_margin: 1  # [chosen] silhouette pixels dropped (mixed with the background), in pixels
   seed: 0  # [chosen] seed of the pixel subsampling
-energy:  # E_opt terms and weights
+energy:  # E_opt terms and weights (view-view off: see PAPER_OVERRIDES)
   use_model_view: true  # [paper] include the model-view term, eq. (6)
   use_view_view: true  # [paper] include the view-view term, eq. (7)
   weight_model_view: 1.0  # [paper] weight of sum_m E_mv

@@ -58,13 +58,16 @@ class LossConfig:
 #: Our defaults differ in three measured ways: eq. (3)'s squared Mahalanobis distance capped at
 #: tau = 1 saturates on real textures (a pixel of its own cluster scores ~2.4 at the median), so
 #: we scale it by 1/9 (cap near 3 sigma); the ISA estimate is the best particle rather than the
-#: weighted mean; and a weak Gaussian prior toward the prediction keeps DoFs the images barely
-#: constrain from random-walking.
+#: weighted mean; a weak Gaussian prior toward the prediction keeps DoFs the images barely
+#: constrain from random-walking; and the view-view term is off, because on our steady-light
+#: synthetic takes it ranked wrong poses below the true one (it rewards poses whose pixels are
+#: mutually visible in both cameras) and doubled the joint error over 4 frames.
 PAPER_OVERRIDES: tuple[str, ...] = (
     "background.distance_scale=1.0",
     "foreground.distance_scale=1.0",
     "sampler.isa.estimate=weighted_mean",
     "sampler.prior_weight=0.0",
+    "energy.use_view_view=true",
 )
 
 
@@ -86,7 +89,9 @@ class TrackConfig:
     foreground: ForegroundModelConfig = param(
         ForegroundModelConfig(distance_scale=9.0), "per-triangle foreground models (eq. 3 capped near 3 sigma)"
     )
-    energy: EnergyConfig = param(EnergyConfig(), "E_opt terms and weights")
+    energy: EnergyConfig = param(
+        EnergyConfig(use_view_view=False), "E_opt terms and weights (view-view off: see PAPER_OVERRIDES)"
+    )
     window: WindowConfig = param(WindowConfig(), "bounding rectangles and pixel stride")
     sampler: SamplerConfig = param(SamplerConfig(), "hierarchical ISA")
     refine: RefineConfig = param(RefineConfig(), "gradient refinement, eqs. (8)-(10)")

@@ -1,0 +1,88 @@
+"""The tracker end to end on a tiny synthetic take: accuracy bound, result files, resume."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mocap.config import load_config
+from mocap.track.config import TrackConfig
+from mocap.track.run import TrackRequest, track
+
+FAST = ["sampler.isa.iterations=6", "window.stride=2", "checkpoint_every=1"]
+
+
+def run_track(take, out, frames=(0, None), overrides=(), resume=False, cameras=None):
+    cfg = load_config(TrackConfig, None, FAST + list(overrides))
+    return track(TrackRequest(take=take, out=out, init="gt", frames=frames, resume=resume, cameras=cameras,
+                              overlays=False, progress=False), cfg)
+
+
+@pytest.fixture(scope="module")
+def tracked(tiny_take, tmp_path_factory):
+    out = tmp_path_factory.mktemp("res") / "a"
+    summary = run_track(tiny_take, out, frames=(0, 4))
+    return out, summary
+
+
+def test_result_files_follow_the_contract(tracked):
+    out, summary = tracked
+    assert summary["frames"] == 4
+    m = np.load(out / "motion.npz")
+    assert m["pose"].shape == (4, 39) and list(m["frame_index"]) == [0, 1, 2, 3]
+    assert m["keypoints_coco17"].shape == (4, 17, 3) and m["uncertainty"].shape == (4, 39)
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["frames"] == 3 and timing["seconds_per_frame"]["total"] > 0
+    assert {"sampling", "refinement", "raster"} <= set(timing["seconds_per_frame"])
+    assert (out / "config.yaml").is_file() and (out / "motion.bvh").is_file()
+
+
+def test_tracks_within_a_bound(tracked, tiny_take):
+    from mocap.evaluate import evaluate
+
+    out, _ = tracked
+    metrics = evaluate(out, tiny_take, plot=False)
+    per_frame = metrics["marker_error_cm"]["per_frame"]
+    assert per_frame[0] < 1.5  # the registered frame-0 pose (the fit of the true mesh)
+    assert max(per_frame) < 8.0, per_frame
+
+
+def test_resume_after_kill_equals_straight_run(tiny_take, tmp_path, tracked, monkeypatch):
+    from mocap.track.tracker import Tracker
+
+    straight, _ = tracked
+    out = tmp_path / "killed"
+    real = Tracker.track_frame
+    calls = {"n": 0}
+
+    def dying(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Tracker, "track_frame", dying)
+    with pytest.raises(KeyboardInterrupt):
+        run_track(tiny_take, out, frames=(0, 4))
+    monkeypatch.setattr(Tracker, "track_frame", real)
+    run_track(tiny_take, out, frames=(0, 4), resume=True)
+    a = np.load(straight / "motion.npz")["pose"]
+    b = np.load(out / "motion.npz")["pose"]
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_one_camera_works(tiny_take, tmp_path):
+    summary = run_track(tiny_take, tmp_path / "mono", frames=(0, 2), overrides=["sampler.isa.iterations=3"],
+                        cameras=["cam1"])
+    assert summary["frames"] == 2
+    assert np.load(tmp_path / "mono" / "motion.npz")["pose"].shape == (2, 39)
+
+
+def test_cli_errors(tiny_take, tmp_path, capsys):
+    from mocap.cli import main
+
+    assert main(["track", str(tiny_take), "--out", str(tmp_path / "x"), "--set", "sampler.isa.iteratons=3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "iteratons" in err[0]
+    assert main(["track", str(tmp_path / "missing"), "--out", str(tmp_path / "y")]) == 2
+    assert main(["track", str(tiny_take), "--out", str(tmp_path / "z"), "--frames", "5:2", "--init", "gt"]) == 2
