@@ -38,6 +38,9 @@ class SamplerConfig:
     partition: dict[str, list[str]] = param(
         DEFAULT_PARTITION, "stages in order: name -> DoF names or prefixes (global+torso first)", "paper"
     )
+    render_static_once: bool = param(
+        True, "limb stages: rasterize the unmoved body once, only the limb per particle (exact)", "chosen"
+    )
     prior_weight: float = param(
         0.02, "weight of a Gaussian pull toward the predicted pose in the sampled energy, in units of "
         "the initial spreads (0 = the paper: no prior in E_opt)", "chosen"

@@ -25,6 +25,7 @@ from mocap.optimize.regularizer import ar_prediction
 from mocap.take import Take
 from mocap.track.appearance import TakeAppearance
 from mocap.track.config import TrackConfig
+from mocap.track.partial import PartRasterizer
 from mocap.track.window import mean_flow, project_bbox, windows
 
 
@@ -111,13 +112,16 @@ class Tracker:
         start = self.predict(history)
         rects, size, origin = self.frame_windows(t, history[-1], prev_t)
         obs, cams, imgs = self.observation(t, rects, size, origin, history[-1])
-        energy = PoseEnergy(self.model.faces, obs, self.cfg.energy)
+        part = PartRasterizer(self.model) if self.cfg.sampler.render_static_once else None
+        energy = PoseEnergy(self.model.faces, obs, self.cfg.energy, rasterize=part)
         secs["observation"] = time.perf_counter() - t0
 
         prior_w = self.cfg.sampler.prior_weight
         spreads = self.spreads
 
         def energy_of(poses: torch.Tensor) -> torch.Tensor:
+            if part is not None:
+                part.set_batch(poses)
             e = energy(self.model.vertices(poses)).total
             if prior_w > 0:  # keeps DoFs the images barely constrain from random-walking
                 e = e + prior_w * (((poses - start) / spreads) ** 2).mean(-1)
