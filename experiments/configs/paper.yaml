@@ -81,6 +81,7 @@ sampler:  # hierarchical ISA
     spread_joint: 0.15  # [chosen] initial std of every joint angle (radians)
     stage_spread_scale: {}  # [chosen] per-stage factor on the initial spreads, stage -> factor
   partition: {left_arm: [l_clavicle, l_shoulder, l_elbow, l_wrist], left_leg: [l_hip, l_knee, l_ankle], right_arm: [r_clavicle, r_shoulder, r_elbow, r_wrist], right_leg: [r_hip, r_knee, r_ankle], torso: [root, spine, neck]}  # [paper] stages in order: name -> DoF names or prefixes (global+torso first)
+  render_static_once: true  # [chosen] limb stages: rasterize the unmoved body once, only the limb per particle (exact)
   prior_weight: 0.0  # [chosen] weight of a Gaussian pull toward the predicted pose in the sampled energy, in units of the initial spreads (0 = the paper: no prior in E_opt)
 refine:  # gradient refinement, eqs. (8)-(10)
   lambda_reg: 3.0  # [paper] lambda_reg of eq. (8), the weight of E_reg
