@@ -124,8 +124,8 @@ def vertex_regions(rest: np.ndarray, weights: np.ndarray, bone_names: list[str],
     h0, h1 = heads[b["Head"]], tails[b["Head"]]
     c = (h0 + h1) / 2
     rel = rest - c
-    top = rel[:, 2] > 0.015 + 0.05 * np.clip(-(rel[:, 1]) / 0.09, 0, 1)  # higher hairline at the face (-y)
-    back = (rel[:, 1] > 0.03) & (rel[:, 2] > -0.05)
+    top = rel[:, 2] > -0.005 + 0.045 * np.clip(-(rel[:, 1]) / 0.07, 0, 1)  # higher hairline at the face (-y)
+    back = (rel[:, 1] > 0.02) & (rel[:, 2] > -0.06)
     reg[np.isin(names, ["Head", "Neck1"]) & (top | back)] = R_HAIR
     return reg
 

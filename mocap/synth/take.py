@@ -129,7 +129,7 @@ def synthesize(cfg: SynthConfig, out: str | Path, progress: bool = True, force: 
     from mocap.body import BodyModel, anny_source
     from mocap.cameras import Camera, CameraSet, write_cameras_json
     from mocap.motion.drive import AnnyDriver, coco_keypoints, joint_positions
-    from mocap.motion.fit import fit_poses
+    from mocap.motion.fit import fit_poses, root_start
     from mocap.synth.appearance import ActorLook, draw_outfit
     from mocap.synth.camera_paths import fit_distance, make_paths, phone_intrinsics
     from mocap.synth.light import make_lighting
@@ -167,7 +167,8 @@ def synthesize(cfg: SynthConfig, out: str | Path, progress: bool = True, force: 
 
     t1 = time.perf_counter()
     with _bar(T, "fit 39 DoFs", progress) as bar:
-        fit = fit_poses(model, true_verts, joints, progress=bar.update)
+        start = root_start(model, body.pelvis_R[0], body.heads[0, 0])
+        fit = fit_poses(model, true_verts, joints, progress=bar.update, start=start)
     timing["fit_s"] = time.perf_counter() - t1
 
     # --- sync: every video starts before the timeline; the flash sits before t = 0
