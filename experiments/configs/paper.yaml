@@ -83,11 +83,11 @@ sampler:  # hierarchical ISA
   partition: {left_arm: [l_clavicle, l_shoulder, l_elbow, l_wrist], left_leg: [l_hip, l_knee, l_ankle], right_arm: [r_clavicle, r_shoulder, r_elbow, r_wrist], right_leg: [r_hip, r_knee, r_ankle], torso: [root, spine, neck]}  # [paper] stages in order: name -> DoF names or prefixes (global+torso first)
   render_static_once: true  # [chosen] limb stages: rasterize the unmoved body once, only the limb per particle (exact)
   prior_weight: 0.0  # [chosen] weight of a Gaussian pull toward the predicted pose in the sampled energy, in units of the initial spreads (0 = the paper: no prior in E_opt)
-refine:  # gradient refinement, eqs. (8)-(10)
+refine:  # gradient refinement, eqs. (8)-(10); AR(3) damped (constant-acceleration extrapolation ran away)
   lambda_reg: 3.0  # [paper] lambda_reg of eq. (8), the weight of E_reg
   l1_weight: 1.0  # [chosen] weight of ||chi - chi_(t-1)||_1 inside E_reg
   ar_weight: 1.0  # [chosen] weight of the distance to the AR prediction inside E_reg
-  ar_coeffs: [3.0, -3.0, 1.0]  # [chosen] AR(3) coefficients of chi_(t-1), chi_(t-2), chi_(t-3) (3,-3,1: constant acceleration)
+  ar_coeffs: [1.6, -0.6, 0.0]  # [chosen] AR(3) coefficients of chi_(t-1), chi_(t-2), chi_(t-3) (3,-3,1: constant acceleration)
   l2_squared: true  # [chosen] squared (true) or plain Euclidean norm to the AR prediction
   solver: shooting  # [paper] 'shooting': Gauss-Newton + L1 coordinate descent (paper); 'adam' / 'lbfgs': autograd
   outer_iterations: 5  # [chosen] correspondence search + solve rounds

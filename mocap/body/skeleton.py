@@ -9,7 +9,7 @@ spine           3     flexion (x), lateral bend (y), twist (z)
 neck            2     flexion (x), turn (z)
 clavicle L/R    2     elevation, protraction
 shoulder L/R    3     flexion, abduction, twist about the upper arm
-elbow L/R       1     flexion, normal of the upper-arm/forearm plane
+elbow L/R       1     flexion, normal of the upper-arm/forearm plane (anny rests bent ~43 deg: extension to -0.8)
 wrist L/R       2     flexion (parallel to the elbow), deviation
 hip L/R         3     flexion, abduction, twist about the thigh
 knee L/R        1     flexion (x)
@@ -103,7 +103,7 @@ JOINT_DOFS: tuple[tuple[str, str, str, float, float], ...] = (
     ("l_shoulder_flex", "l_upperarm", "-x", -1.3, 3.1),
     ("l_shoulder_abd", "l_upperarm", "-y", -1.0, 2.6),
     ("l_shoulder_twist", "l_upperarm", "along", -1.7, 1.7),
-    ("l_elbow_flex", "l_forearm", "hinge", -0.35, 2.6),
+    ("l_elbow_flex", "l_forearm", "hinge", -0.8, 2.6),
     ("l_wrist_flex", "l_hand", "parent_hinge", -1.2, 1.2),
     ("l_wrist_dev", "l_hand", "cross_hinge", -0.6, 0.6),
     ("r_clavicle_elev", "r_clavicle", "-y", -0.35, 0.7),
@@ -111,7 +111,7 @@ JOINT_DOFS: tuple[tuple[str, str, str, float, float], ...] = (
     ("r_shoulder_flex", "r_upperarm", "-x", -1.3, 3.1),
     ("r_shoulder_abd", "r_upperarm", "-y", -1.0, 2.6),
     ("r_shoulder_twist", "r_upperarm", "along", -1.7, 1.7),
-    ("r_elbow_flex", "r_forearm", "hinge", -0.35, 2.6),
+    ("r_elbow_flex", "r_forearm", "hinge", -0.8, 2.6),
     ("r_wrist_flex", "r_hand", "parent_hinge", -1.2, 1.2),
     ("r_wrist_dev", "r_hand", "cross_hinge", -0.6, 0.6),
     ("l_hip_flex", "l_thigh", "-x", -0.7, 2.4),

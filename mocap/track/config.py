@@ -97,7 +97,10 @@ class TrackConfig:
     )
     window: WindowConfig = param(WindowConfig(), "bounding rectangles and pixel stride")
     sampler: SamplerConfig = param(SamplerConfig(), "hierarchical ISA")
-    refine: RefineConfig = param(RefineConfig(), "gradient refinement, eqs. (8)-(10)")
+    refine: RefineConfig = param(
+        RefineConfig(ar_coeffs=(1.6, -0.6, 0.0)),
+        "gradient refinement, eqs. (8)-(10); AR(3) damped (constant-acceleration extrapolation ran away)",
+    )
     use_refine: bool = param(True, "run the gradient refinement after sampling", "paper")
     loss: LossConfig = param(LossConfig(), "tracking-loss detection")
     prediction: Literal["ar", "previous"] = param(
