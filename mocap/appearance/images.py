@@ -5,29 +5,20 @@ Colours are RGB in [0, 1], float32 torch tensors ``(H, W, 3)``; masks are bool `
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 import torch
 
+from mocap.config import param
 from mocap.errors import InputError
 
 __all__ = ["as_image", "as_mask", "cfg_field", "to_uint8"]
 
 
-def cfg_field(default: Any, doc: str, source: str = "chosen") -> Any:
-    """A dataclass field carrying its one-line doc and whether the number is the paper's or ours.
-
-    Same metadata keys (``doc``, ``source``) as the project's config loader, so that its
-    documentation tools read these configs too.
-    """
-    if source not in ("paper", "chosen"):
-        raise ValueError(f"source must be 'paper' or 'chosen', got {source!r}")
-    meta = {"doc": doc, "source": source}
-    if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda: type(default)(default), metadata=meta)
-    return dataclasses.field(default=default, metadata=meta)
+#: The project's config field (doc + paper/chosen source); kept under this name for the stage
+#: configs of the appearance and energy packages.
+cfg_field = param
 
 
 def as_image(image: Any, name: str = "image") -> torch.Tensor:
