@@ -159,6 +159,10 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, prefix: str = "") -> T:
     """
     data = dict(data or {})
     hints = get_type_hints(cls)
+    try:  # a partial nested mapping keeps the other fields of the field's own default
+        data = _fill_defaults(cls, cls(), data, hints)
+    except TypeError:  # a required field without default: nothing to fill from
+        pass
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = [k for k in data if k not in names]
     if unknown:
@@ -174,6 +178,28 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, prefix: str = "") -> T:
         if callable(fn):
             fn()
     return obj
+
+
+def _fill_defaults(cls: type, default: Any, data: dict[str, Any], hints: dict[str, Any]) -> dict[str, Any]:
+    """Expand partial mappings of nested dataclass fields over the parent's default values.
+
+    ``{"isa": {"iterations": 15}}`` must keep the other ISA settings of *this* parent's default
+    (which may differ from the ISA class's own defaults), not reset them. Unknown keys pass
+    through untouched so that :func:`from_dict` reports them.
+    """
+    out = dict(data)
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value = data[f.name]
+        sub = hints[f.name]
+        base = getattr(default, f.name)
+        if dataclasses.is_dataclass(sub) and isinstance(value, dict) and dataclasses.is_dataclass(base):
+            sub_hints = get_type_hints(sub)
+            filled = {k: to_dict(getattr(base, k)) for k in (g.name for g in dataclasses.fields(sub))}
+            filled.update(_fill_defaults(sub, base, value, sub_hints))
+            out[f.name] = filled
+    return out
 
 
 def to_dict(cfg: Any) -> Any:

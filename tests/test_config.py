@@ -73,3 +73,15 @@ def test_docs_and_sources():
     docs = field_docs(Outer)
     assert docs["particles"] == ("extra particles P", "paper")
     assert docs["inner.lam"][1] == "paper" and docs["seed"][1] == "chosen"
+
+
+@dataclass
+class Parent:
+    inner: Inner = param(Inner(lam=0.7, mode="none"), "a nested default that differs from Inner()")
+
+
+def test_partial_nested_override_keeps_the_parents_defaults():
+    cfg = load_config(Parent, None, ["inner.lam=0.1"])
+    assert cfg.inner.lam == 0.1 and cfg.inner.mode == "none"  # not Inner()'s "grid"
+    with pytest.raises(ConfigError, match="'inner.lamda'"):
+        load_config(Parent, None, ["inner.lamda=0.1"])

@@ -76,9 +76,9 @@ sampler:  # hierarchical ISA
     limit_mode: reflect  # [chosen] how moves beyond a joint limit come back
     keep_start: true  # [chosen] particle 0 of the initial set is the start pose itself
     estimate: weighted_mean  # [paper] result: weighted mean of the last set (paper) or the best particle seen
-    spread_translation: 0.05  # [chosen] initial std of the global translation DoFs (metres)
-    spread_global_rotation: 0.1  # [chosen] initial std of the global rotation DoFs (radians)
-    spread_joint: 0.15  # [chosen] initial std of every joint angle (radians)
+    spread_translation: 0.02  # [chosen] initial std of the global translation DoFs (metres)
+    spread_global_rotation: 0.03  # [chosen] initial std of the global rotation DoFs (radians)
+    spread_joint: 0.06  # [chosen] initial std of every joint angle (radians)
     stage_spread_scale: {}  # [chosen] per-stage factor on the initial spreads, stage -> factor
   partition: {left_arm: [l_clavicle, l_shoulder, l_elbow, l_wrist], left_leg: [l_hip, l_knee, l_ankle], right_arm: [r_clavicle, r_shoulder, r_elbow, r_wrist], right_leg: [r_hip, r_knee, r_ankle], torso: [root, spine, neck]}  # [paper] stages in order: name -> DoF names or prefixes (global+torso first)
   render_static_once: true  # [chosen] limb stages: rasterize the unmoved body once, only the limb per particle (exact)
