@@ -24,10 +24,15 @@ ARGS = ["synth", "--motion", "builtin", "--cameras", "2", "--frames", "14", "--s
 T = 14
 
 
-def _synth(out: Path) -> None:
-    """``mocap synth`` as a user runs it: its own process."""
-    r = subprocess.run([sys.executable, "-m", "mocap"] + ARGS + ["--out", str(out)], capture_output=True, text=True,
-                       cwd=Path(__file__).resolve().parents[1])
+def _synth(out: Path, log: Path | None = None) -> None:
+    """``mocap synth`` as a user runs it: its own process, stdout to a pipe or to the file ``log``."""
+    cmd = [sys.executable, "-m", "mocap"] + ARGS + ["--out", str(out)]
+    cwd = Path(__file__).resolve().parents[1]
+    if log is None:
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+    else:
+        with open(log, "w") as f:
+            r = subprocess.run(cmd, stdout=f, stderr=subprocess.PIPE, text=True, cwd=cwd)
     assert r.returncode == 0, r.stderr[-2000:]
 
 
@@ -191,9 +196,11 @@ def test_cameras_follow_at_distance_and_separation(take):
 
 
 def test_same_seed_same_files(take, tmp_path):
-    """Two runs of ``mocap synth`` with one seed write byte-identical files (videos included)."""
+    """Two runs of ``mocap synth`` with one seed write byte-identical files (videos included),
+    also when one run's stdout is a file and the other's a pipe (FFmpeg's own RGB -> YUV
+    conversion gave different bytes then)."""
     out = tmp_path / "again"
-    _synth(out)
+    _synth(out, log=tmp_path / "stdout.txt")
 
     def digest(root: Path) -> dict:
         return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
@@ -254,3 +261,18 @@ def test_suite_errors(tmp_path):
     p.write_text("takes:\n  a: {motion: builtin, seeed: 1}\n")
     with pytest.raises(ConfigError, match="unknown key 'seeed'"):
         load_suite(p)
+
+
+def test_rgb_to_yuv420p_round_trip():
+    """Our BT.601 conversion decodes (through FFmpeg) back to the colours, blocks of 2x2 exactly
+    to a couple of levels; a bad coefficient or plane order would be off by tens."""
+    import av
+
+    from mocap.synth.video import rgb_to_yuv420p
+
+    rng = np.random.default_rng(3)
+    img = np.repeat(np.repeat((rng.random((9, 12, 3)) * 255).astype(np.uint8), 2, 0), 2, 1)
+    yuv = rgb_to_yuv420p(img)
+    assert yuv.shape == (27, 24) and yuv.dtype == np.uint8
+    back = av.VideoFrame.from_ndarray(yuv, format="yuv420p").to_ndarray(format="rgb24").astype(int)
+    assert np.abs(back - img).max() <= 3

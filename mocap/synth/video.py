@@ -5,7 +5,9 @@ encoder runs in a child process fed raw frames through a pipe: x264's floating-p
 proved sensitive to the floating-point state that numerical libraries leave in the process (the
 same frames encoded after a torch matrix product gave different bytes), so a clean process is
 what makes the same frames give byte-identical files. It also encodes while the next frames
-render.
+render. The RGB -> YUV 4:2:0 conversion is ours (integer BT.601, limited range, as FFmpeg's
+default): FFmpeg's swscale gave different YUV planes for the same RGB frames depending on
+whether the process's stdout was a file or a pipe.
 """
 
 from __future__ import annotations
@@ -71,6 +73,28 @@ class H264Writer:
         return self.path
 
 
+def rgb_to_yuv420p(rgb: np.ndarray) -> np.ndarray:
+    """RGB uint8 (H, W, 3), H and W even -> planar YUV 4:2:0 uint8 (H * 3 // 2, W): the Y plane,
+    then U and V (H/2, W/2) each, row-packed as FFmpeg's ``yuv420p`` ndarray layout.
+
+    Integer BT.601 limited range: Y = 16 + (66 R + 129 G + 25 B + 128) >> 8; chroma from the mean
+    colour of each 2x2 block.
+    """
+    H, W, _ = rgb.shape
+    x = rgb.astype(np.int32)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    y = ((66 * r + 129 * g + 25 * b + 128) >> 8) + 16
+    m = x.reshape(H // 2, 2, W // 2, 2, 3).sum((1, 3))  # 4 x the block mean, kept exact
+    r, g, b = m[..., 0], m[..., 1], m[..., 2]
+    u = ((-38 * r - 74 * g + 112 * b + 512) >> 10) + 128
+    v = ((112 * r - 94 * g - 18 * b + 512) >> 10) + 128
+    out = np.empty((H * 3 // 2, W), np.uint8)
+    out[:H] = np.clip(y, 0, 255)
+    out[H:].reshape(-1)[: H * W // 4] = np.clip(u, 0, 255).reshape(-1)
+    out[H:].reshape(-1)[H * W // 4 :] = np.clip(v, 0, 255).reshape(-1)
+    return out
+
+
 def _encode(path: str, width: int, height: int, rate: str, crf: int, preset: str) -> None:
     """The child process: raw RGB frames on stdin -> H.264 mp4."""
     import av
@@ -90,7 +114,8 @@ def _encode(path: str, width: int, height: int, rate: str, crf: int, preset: str
             break
         if len(buf) != size:
             raise SystemExit(f"truncated frame {n}")
-        frame = av.VideoFrame.from_ndarray(np.frombuffer(buf, np.uint8).reshape(height, width, 3), format="rgb24")
+        rgb = np.frombuffer(buf, np.uint8).reshape(height, width, 3)
+        frame = av.VideoFrame.from_ndarray(rgb_to_yuv420p(rgb), format="yuv420p")
         frame.pts = n
         for packet in stream.encode(frame):
             container.mux(packet)
