@@ -53,13 +53,22 @@ def register_method(name: str, config_cls: type, run: Callable, sources: tuple[s
     _EXTRA[name] = Method(name, config_cls, run, TRACKER_SOURCES + tuple(sources))
 
 
+#: why ``mocap.baselines`` did not import (None: it did, or it is absent)
+BASELINES_ERROR: list[str] = []
+
+
 def _baselines() -> dict[str, Method]:
+    """The baselines' methods; a baseline that fails to import only hides the baselines."""
+    BASELINES_ERROR.clear()
     try:
         import mocap.baselines as b
     except ModuleNotFoundError as e:
-        if e.name in ("mocap.baselines",):
-            return {}
-        raise
+        if e.name != "mocap.baselines":
+            BASELINES_ERROR.append(f"mocap.baselines failed to import: {e}")
+        return {}
+    except Exception as e:  # a broken baseline must not stop experiments of the tracker
+        BASELINES_ERROR.append(f"mocap.baselines failed to import: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+        return {}
     found = getattr(b, "METHODS", {}) or {}
     return {name: Method(name, cls, fn, TRACKER_SOURCES + ("mocap.baselines",)) for name, (cls, fn) in found.items()}
 
@@ -75,7 +84,8 @@ def available_methods() -> dict[str, Method]:
 def get_method(name: str) -> Method:
     methods = available_methods()
     if name not in methods:
-        raise ConfigError(f"unknown method '{name}' (methods: {', '.join(methods)})")
+        why = f"; {BASELINES_ERROR[0]}" if BASELINES_ERROR else ""
+        raise ConfigError(f"unknown method '{name}' (methods: {', '.join(methods)}){why}")
     return methods[name]
 
 

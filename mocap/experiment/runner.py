@@ -149,7 +149,7 @@ def execute(job: Job, progress: bool = False) -> dict:
         a, b = frame_range(tr["frames"])
         req = TrackRequest(
             take=take, out=run_dir / "result", cameras=camera_names(take, tr["cameras"]), frames=(a, b),
-            init=tr["init"], shape="default" if tr["shape"] == "default" else "init",
+            init=tr["init"], shape="default" if tr["shape"] in ("default", False) else "init",
             resume=True, overlays=bool(tr["overlays"]), progress=progress,
         )
         summary = method.run(req, cfg)

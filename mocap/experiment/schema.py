@@ -51,8 +51,9 @@ class TrackOptions:
 
     frames: list[int] | str | None = param(None, "timeline frames [A, B] (B exclusive) or 'A:B'; null: all")
     init: Literal["auto", "gt"] = param("gt", "key frame poses: init.json (auto) or the ground truth (gt)")
-    shape: Literal["true", "init", "default"] = param(
-        "true", "actor shape: the init's (true on synthetic takes with init gt) or the template (default)"
+    shape: bool | Literal["true", "init", "default"] = param(
+        True, "actor shape: true / init: the init's (the true one on synthetic takes with init gt); "
+        "default / false: the template"
     )
     cameras: list[str] | int | None = param(None, "camera names, or N for the take's first N cameras; null: all")
     overlays: bool = param(False, "write the overlay videos of every run")
