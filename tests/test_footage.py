@@ -146,3 +146,44 @@ def test_unequal_frame_rates_are_refused(tmp_path):
     (root / "sync.json").write_text(json.dumps({"offsets": {"a": 0, "b": 0}}))
     with pytest.raises(InputError, match="different frame rates"):
         Take.open(root)
+
+
+def _levels(path) -> list[int]:
+    """The grey level of every frame's ramp pixel (pattern(i) has 40 + 10 i there)."""
+    from mocap.synth.video import read_frames
+
+    return [int(round((int(f[-1, W // 2].mean()) - 40) / 10)) for f in read_frames(path)]
+
+
+def test_normalize_resamples_to_one_timeline(tmp_path):
+    from mocap.sync.timeline import normalize_video, plan_video
+
+    vfr = write_video(tmp_path / "vfr.mp4", pts=[0, 1, 2, 4, 5, 6, 8, 9])
+    with pytest.raises(InputError, match="variable frame rate"):
+        plan_video(vfr)
+    plan = plan_video(vfr, fps=30)
+    assert plan.reencode and "variable rate -> 30 fps" in plan.reasons[0]
+    n = normalize_video(plan, tmp_path / "cfr.mp4", progress=False)
+    # ticks 0..9 at 1/30 s: the held frames repeat the nearer (earlier on a tie) source frame
+    assert n == 10 and _levels(tmp_path / "cfr.mp4") == [0, 1, 2, 2, 3, 4, 5, 5, 6, 7]
+    assert not probe_video(tmp_path / "cfr.mp4").variable_rate
+    # 60 fps -> 30 fps keeps every other frame
+    fast = write_video(tmp_path / "60.mp4", n=10, fps=60)
+    n = normalize_video(plan_video(fast, fps=30), tmp_path / "30.mp4", progress=False)
+    assert n == 5 and _levels(tmp_path / "30.mp4") == [0, 2, 4, 6, 8]
+    assert probe_video(tmp_path / "30.mp4").fps == pytest.approx(30, rel=1e-3)
+
+
+def test_normalize_turns_and_downscales(tmp_path):
+    from mocap.sync.timeline import normalize_video, plan_video, target_size
+
+    assert target_size(1920, 1080, 960) == (960, 540) and target_size(640, 360, 960) == (640, 360)
+    src = write_video(tmp_path / "r.mp4", rotation=90, size=(128, 64))
+    assert not plan_video(write_video(tmp_path / "plain.mp4", n=2)).reencode
+    plan = plan_video(src, max_width=32)
+    assert (plan.width, plan.height) == (32, 64) and plan.reencode
+    normalize_video(plan, tmp_path / "n.mp4", progress=False)
+    out = probe_video(tmp_path / "n.mp4")
+    assert (out.width, out.height, out.rotation) == (32, 64, 0)
+    ref = cv2.resize(VideoReader(src).read(1), (32, 64), interpolation=cv2.INTER_AREA)
+    assert np.abs(VideoReader(tmp_path / "n.mp4").read(1).astype(int) - ref.astype(int)).mean() < 4
