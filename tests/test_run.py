@@ -126,3 +126,40 @@ def test_bad_input(take, tmp_path, capsys):
           "no camera 'x'")
     fails([*videos(take), "--out", str(tmp_path / "o3"), "--calibration", str(tmp_path / "none.json")],
           "--calibration")
+
+
+def _qca(path: Path, name: str, K: np.ndarray, window: tuple[int, int, int, int]) -> Path:
+    """A Qualisys .qca.txt with one still camera at the origin looking along +z (OpenCV axes)."""
+    left, top, right, bottom = window
+    N = np.diag([1.0, -1.0, -1.0])  # Qualisys camera axes of R = I
+    r = " ".join(f'r{i + 1}{j + 1}="{float(N[i, j])!r}"' for i in range(3) for j in range(3))
+    path.write_text(
+        f'<?xml version="1.0"?><calibration><cameras><camera active="1" serial="{name}">'
+        f'<fov_video left="{left}" top="{top}" right="{right}" bottom="{bottom}"/>'
+        f'<transform x="0" y="0" z="0" {r}/>'
+        f'<intrinsic focalLengthU="{float(K[0, 0] * 64)!r}" focalLengthV="{float(K[1, 1] * 64)!r}" centerPointU="{float(K[0, 2] * 64)!r}" '
+        f'centerPointV="{float(K[1, 2] * 64)!r}" radialDistortion1="0" radialDistortion2="0" radialDistortion3="0" '
+        f'tangentalDistortion1="0" tangentalDistortion2="0"/></camera></cameras></calibration>')
+    return path
+
+
+def test_calibration_fitted_to_the_footage(tmp_path):
+    from mocap.cameras import Camera, CameraSet, write_cameras_json
+    from mocap.commands.run import fit_calibration
+    from mocap.errors import CalibrationError
+
+    K = np.array([[600.0, 0, 319.5], [0, 600.0, 179.5], [0, 0, 1]])
+    qca = _qca(tmp_path / "rig.qca.txt", "a", K, (0, 0, 639, 359))  # calibrated at 640x360
+    # source video 320x180, downscaled to 160x90 by --width: K follows both scalings
+    footage = {"a": {"width": 160, "height": 90, "source_size": [320, 180], "fps": 50.0, "source_fps": 50.0,
+                     "frames": 10, "rotation": 0}}
+    cam = fit_calibration(qca, footage)["a"]
+    assert (cam.width, cam.height, cam.fps) == (160, 90, 50.0)
+    assert float(cam.K[0, 0]) == pytest.approx(150.0) and float(cam.K[0, 2]) == pytest.approx(79.5)
+    # a calibration of another frame shape, or one without the video's camera, is refused
+    tall = CameraSet([Camera("a", 90, 160, 50.0, np.diag([100.0, 100, 1]), None, np.eye(3), np.zeros(3))])
+    write_cameras_json(tmp_path / "tall.json", tall)
+    with pytest.raises(CalibrationError, match="not one frame at another scale"):
+        fit_calibration(tmp_path / "tall.json", footage)
+    with pytest.raises(CalibrationError, match="no camera 'b'"):
+        fit_calibration(qca, {"b": footage["a"]})

@@ -310,10 +310,18 @@ def fit_calibration(path: Path, videos: dict[str, dict]):
 
     Raises CalibrationError naming the camera when one is missing or does not fit.
     """
-    from mocap.cameras import CameraSet, import_calibration
+    from mocap.cameras import CameraSet, calibration_kind, import_calibration
     from mocap.errors import CalibrationError
 
-    cs = import_calibration(path)
+    kind = calibration_kind(path)
+    options: dict = {}
+    if kind == "colmap":  # COLMAP holds no frame rate
+        options["fps"] = float(next(iter(videos.values()))["fps"])
+    elif kind == "qualisys":  # the .qca.txt states the sensor window; the source videos give the real sizes
+        options["video_sizes"] = {n: tuple(v["source_size"]) for n, v in videos.items()}
+        options["fps"] = {n: float(v["fps"]) for n, v in videos.items()}
+        options["find_videos"] = False
+    cs = import_calibration(path, **options)
     cams = []
     for name, v in videos.items():
         if name not in cs:
