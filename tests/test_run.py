@@ -75,6 +75,12 @@ def test_rerun_keeps_every_stage_and_redo(take, result, capsys):
     assert main(["run", videos(take)[0], "--out", str(result), *given(take)]) == 2
     err = capsys.readouterr().err.strip()
     assert "made from other videos" in err and "\n" not in err
+    # --redo sync redoes what uses the offsets (init, track, eval), not the calibration
+    cams = result / "take" / "cameras.json"
+    t_cams, t_sync = cams.stat().st_mtime_ns, (result / "take" / "sync.json").stat().st_mtime_ns
+    assert main(["run", *videos(take), "--out", str(result), *given(take), "--redo", "sync", "--stop-after", "sync"]) == 0
+    assert cams.stat().st_mtime_ns == t_cams and (result / "take" / "sync.json").stat().st_mtime_ns != t_sync
+    assert not (result / "take" / "init.json").exists() and not (result / "result").exists()
 
 
 def test_downscaled_footage(take, tmp_path):

@@ -1,6 +1,7 @@
 """``mocap run VIDEO... --out OUT``: everything from raw videos, no manual step.
 
-Stages, each skipped when its output exists (``--redo STAGE`` redoes it and every later one):
+Stages, each skipped when its output exists (``--redo STAGE`` redoes it and the stages that use
+its output, :data:`DOWNSTREAM`):
 
 1. ``videos``    OUT/take/videos/NAME.mp4 (NAME = the video's file stem): linked, or re-encoded
    upright / downscaled (``--width``) / resampled (``--fps``) onto one constant-rate timeline
@@ -32,6 +33,16 @@ from pathlib import Path
 HELP = "everything from raw videos: sync -> calibrate -> init -> track (-> eval), resumable per stage"
 
 STAGES = ("videos", "sync", "calibrate", "init", "track", "eval")
+#: what each stage's output feeds: redoing a stage redoes these too (the calibration is per
+#: video frame, so it does not depend on the sync offsets; everything depends on the videos)
+DOWNSTREAM = {
+    "videos": STAGES[1:],
+    "sync": ("init", "track", "eval"),
+    "calibrate": ("init", "track", "eval"),
+    "init": ("track", "eval"),
+    "track": ("eval",),
+    "eval": (),
+}
 
 
 def add_arguments(p) -> None:
@@ -49,7 +60,7 @@ def add_arguments(p) -> None:
                    help="downscale wider videos to this width (the paper works at 960); intrinsics follow")
     p.add_argument("--fps", type=float, default=None, help="resample every video to this frame rate (one timeline)")
     p.add_argument("--redo", action="append", default=[], choices=STAGES + ("all",),
-                   help="redo this stage and the later ones even when their outputs exist (repeatable)")
+                   help="redo this stage and the ones that use its output, even when their outputs exist (repeatable)")
     p.add_argument("--stop-after", choices=STAGES, default=None, metavar="STAGE",
                    help=f"stop after this stage ({', '.join(STAGES)}), e.g. to check the calibration first")
     p.add_argument("--copy", action="store_true", help="copy the videos that need no re-encoding instead of linking them")
@@ -71,17 +82,16 @@ def run(args) -> int:
     out: Path = args.out
     take, result = out / "take", out / "result"
     sources = _sources(args.videos)
-    redo = set(args.redo)
-    first_redo = min((STAGES.index(s) for s in redo if s != "all"), default=len(STAGES))
-    if "all" in redo:
-        first_redo = 0
+    redo = set(STAGES) if "all" in args.redo else set(args.redo)
+    for s in list(redo):
+        redo.update(DOWNSTREAM[s])
     if args.calibration is not None and not args.calibration.exists():
         raise InputError(f"--calibration: {args.calibration} not found")
     if args.init_file is not None and not args.init_file.is_file():
         raise InputError(f"--init-file: {args.init_file} not found")
     take.mkdir(parents=True, exist_ok=True)
     try:
-        _clear_from(first_redo, take, result)
+        _clear(redo, take, result)
         last = STAGES.index(args.stop_after) if args.stop_after else len(STAGES) - 1
         step = _Steps(last + 1)
         stages = [
@@ -124,9 +134,9 @@ def _outputs(stage: str, take: Path, result: Path) -> list[Path]:
     }[stage]
 
 
-def _clear_from(first: int, take: Path, result: Path) -> None:
-    """Remove the outputs of stage ``first`` and every later stage (``--redo``)."""
-    for stage in STAGES[first:]:
+def _clear(stages: set[str], take: Path, result: Path) -> None:
+    """Remove the outputs of these stages (``--redo``)."""
+    for stage in stages:
         for p in _outputs(stage, take, result):
             if p.is_dir() and not p.is_symlink():
                 shutil.rmtree(p)
