@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -245,3 +246,47 @@ def test_comparison_names_the_baselines():
     methods = {v.method for v in spec.variants.values()}
     assert {"ours", "posecut", "hasler"} <= methods
 
+
+
+def test_suite_takes_are_generated_once_into_the_cache(tiny_take, tmp_path, monkeypatch):
+    """A suite tier's takes are made on demand (here the renderer is replaced by a copy of the
+    tiny take: mocap.synth's own tests render), atomically, and reused by the next plan."""
+    import mocap.synth.take as synth_take
+
+    made = []
+
+    def fake_synthesize(cfg, out, progress=False, force=False):
+        made.append((cfg.name, cfg.frames, cfg.width))
+        shutil.copytree(tiny_take, out)
+        return {}
+
+    monkeypatch.setattr(synth_take, "synthesize", fake_synthesize)
+    suite = tmp_path / "suite.yaml"
+    suite.write_text(yaml.safe_dump({
+        "defaults": {"fps": 60, "width": 960, "height": 540, "cameras": 2},
+        "takes": {"a": {"motion": "builtin", "seed": 1, "frames": 50}, "b": {"motion": "builtin", "seed": 2, "frames": 50}},
+        "tiers": {"tiny": {"takes": ["a", "b"], "width": 320, "height": 180, "max_frames": 6}},
+    }))
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(yaml.safe_dump({
+        "takes": {"suite": "suite.yaml", "tier": "tiny", "names": ["b"], "cache": "cache"},
+        "variants": {"x": {}, "y": {"set": {"refine.lambda_reg": 1.0}}},
+    }))
+    spec, here = load_experiment(exp)
+    (tmp_path / "cache").mkdir()
+    takes, _, _ = plan(spec, here, tmp_path / "out", generate=False)
+    (takes[0].path.with_name(takes[0].path.name + ".partial")).mkdir()  # an interrupted generation
+    takes, variants, jobs = plan(spec, here, tmp_path / "out", log=lambda *_: None)
+    assert made == [("b", 6, 320)] and [t.name for t in takes] == ["b"]
+    assert takes[0].path.parent == tmp_path / "cache" and (takes[0].path / "synth.json").is_file()
+    assert not takes[0].path.with_name(takes[0].path.name + ".partial").exists()
+    assert len(jobs) == 2
+    _, _, again = plan(spec, here, tmp_path / "out", log=lambda *_: None)
+    assert len(made) == 1 and [j.key for j in again] == [j.key for j in jobs]
+    from mocap.experiment.schema import describe_spec
+
+    assert describe_spec(spec)["tier"] == "tiny"
+    with pytest.raises(ConfigError, match="'zz' is not in tier"):
+        spec2, _ = load_experiment(exp)
+        spec2.takes.names = ["zz"]
+        plan(spec2, here, tmp_path / "out", generate=False)
