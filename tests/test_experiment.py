@@ -166,6 +166,28 @@ def test_second_run_does_nothing_and_a_changed_variant_reruns_alone(first_run, t
         assert [r["status"] for r in csv.DictReader(f)] == ["done", "done"]
 
 
+def test_cli_run_of_a_finished_grid_only_reports(first_run, capsys):
+    from mocap.cli import main
+
+    folder, p, _ = first_run
+    assert main(["experiment", str(p), "--out", str(folder / "out"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "2 runs: 0 ran, 2 cached, 0 failed" in out and "| refine_only |" in out
+
+
+def test_a_failing_run_is_reported_and_not_cached(tiny_take, tmp_path, capsys):
+    from mocap.cli import main
+
+    p = write_experiment(tmp_path, tiny_take, {"three_cams": {"track": {"cameras": 3}}})
+    for _ in range(2):  # not cached: tried again
+        assert main(["experiment", str(p), "--out", str(tmp_path / "out"), "--no-progress"]) == 1
+        cap = capsys.readouterr()
+        assert "0 cached, 1 failed" in cap.out
+        assert "failed: tiny/three_cams: tiny: 3 cameras asked, the take has 2" in cap.err
+    with open(tmp_path / "out" / "table.csv") as f:
+        assert [r["status"] for r in csv.DictReader(f)] == ["failed"]
+
+
 def test_interrupted_run_resumes_from_its_checkpoint(tiny_take, tmp_path, monkeypatch):
     from mocap.track.tracker import Tracker
 

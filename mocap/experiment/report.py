@@ -133,6 +133,9 @@ def plot_curves(path: Path, take: str, curves: list[tuple[str, list, list]], los
         if np.isfinite(e).any():
             top = max(top, float(np.nanmax(e)))
     ax.axhline(lost_cm, color="tab:red", ls=":", lw=1.0, label=f"lost > {lost_cm:g} cm")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylim(0, top * 1.1)
     ax.set_xlabel("frame")
     ax.set_ylabel("marker error (cm)")
