@@ -86,3 +86,42 @@ def test_cli_errors(tiny_take, tmp_path, capsys):
     assert len(err) == 1 and "iteratons" in err[0]
     assert main(["track", str(tmp_path / "missing"), "--out", str(tmp_path / "y")]) == 2
     assert main(["track", str(tiny_take), "--out", str(tmp_path / "z"), "--frames", "5:2", "--init", "gt"]) == 2
+
+
+def _level(history, reference, n=3):
+    from types import SimpleNamespace
+
+    from mocap.track.config import LossConfig
+    from mocap.track.tracker import Tracker
+
+    me = SimpleNamespace(cfg=SimpleNamespace(loss=LossConfig(reference=reference, history=n)),
+                         _energy_history=list(history))
+    return Tracker.energy_level(me)
+
+
+def test_loss_level_anchored_keeps_the_start_running_follows_drift():
+    """A slow drift raises E_opt frame by frame (walk: 0.28 -> 0.38 while the error grew 1 -> 18 cm):
+    the running median follows it, the anchored level stays at the first frames' energy."""
+    drift = [float("nan")] + [0.28 + 0.005 * k for k in range(25)]
+    assert _level(drift[:3], "anchored") is None  # fewer than 3 finite energies
+    anchored, running = _level(drift, "anchored"), _level(drift, "running")
+    assert anchored == pytest.approx(0.285)
+    assert running == pytest.approx(0.28 + 0.005 * 23)
+    e = 0.28 + 0.005 * 25
+    assert e > 1.2 * anchored and not e > 1.2 * running
+
+
+def test_frames_json_has_confidence(tracked):
+    out, _ = tracked
+    f = json.loads((out / "frames.json").read_text())
+    assert f["frame_index"] == [0, 1, 2, 3] and len(f["confidence"]) == 4
+    assert all(0 < c <= 1 for c in f["confidence"])
+
+
+def test_loss_config_checked():
+    from mocap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="energy_ratio"):
+        load_config(TrackConfig, None, ["loss.energy_ratio=0.9"])
+    with pytest.raises(ConfigError, match="reference"):
+        load_config(TrackConfig, None, ["loss.reference=sometimes"])

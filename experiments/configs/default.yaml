@@ -119,8 +119,9 @@ refine:  # gradient refinement, eqs. (8)-(10); AR(3) damped (constant-accelerati
 use_refine: true  # [paper] run the gradient refinement after sampling
 loss:  # tracking-loss detection
   enabled: true  # [chosen] judge each frame and re-initialize lost ones
-  energy_ratio: 1.35  # [chosen] lost when E_opt exceeds its running median by this factor
-  history: 10  # [chosen] frames in the running median
+  reference: anchored  # [chosen] energy level a frame is judged against: 'anchored' = the median of the first `history` tracked frames, kept (slow drift raises E_opt with the error: a running median follows it and never fires); 'running' = the median of the last `history` frames
+  energy_ratio: 1.2  # [chosen] lost when E_opt exceeds the reference level by this factor
+  history: 10  # [chosen] frames in the reference median
   reinit_spread: 2.5  # [chosen] spread multiplier of the re-initialization's wider sampling
 prediction: ar  # [chosen] starting pose: AR(3) extrapolation of the last poses, or the previous pose
 checkpoint_every: 5  # [chosen] frames between checkpoints

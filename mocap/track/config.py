@@ -52,9 +52,26 @@ class LossConfig:
     """Detection of tracking loss and re-initialization."""
 
     enabled: bool = param(True, "judge each frame and re-initialize lost ones", "chosen")
-    energy_ratio: float = param(1.35, "lost when E_opt exceeds its running median by this factor", "chosen")
-    history: int = param(10, "frames in the running median", "chosen")
+    reference: Literal["anchored", "running"] = param(
+        "anchored",
+        "energy level a frame is judged against: 'anchored' = the median of the first `history` tracked "
+        "frames, kept (slow drift raises E_opt with the error: a running median follows it and never "
+        "fires); 'running' = the median of the last `history` frames",
+        "chosen",
+    )
+    energy_ratio: float = param(1.2, "lost when E_opt exceeds the reference level by this factor", "chosen")
+    history: int = param(10, "frames in the reference median", "chosen")
     reinit_spread: float = param(2.5, "spread multiplier of the re-initialization's wider sampling", "chosen")
+
+    def validate(self) -> None:
+        from mocap.errors import ConfigError
+
+        if not self.energy_ratio > 1.0:
+            raise ConfigError(f"loss.energy_ratio must be > 1, got {self.energy_ratio}")
+        if self.history < 1:
+            raise ConfigError(f"loss.history must be >= 1, got {self.history}")
+        if self.reference not in ("anchored", "running"):
+            raise ConfigError(f"loss.reference must be 'anchored' or 'running', got '{self.reference}'")
 
 
 #: The paper's own choices where our defaults differ (``experiments/configs/paper.yaml``).

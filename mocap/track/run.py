@@ -131,6 +131,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
             results.append({
                 "t": t, "pose": fr.pose.tolist(), "uncertainty": fr.uncertainty.tolist(),
                 "energy": fr.energy, "lost": fr.lost, "recovered": fr.recovered, "seconds": fr.seconds,
+                "confidence": fr.confidence,
             })
             bar.update(1)
             bar.set_postfix(E=f"{fr.energy:.3f}", spf=f"{fr.seconds.get('total', 0):.1f}s")
@@ -157,7 +158,10 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
     per_frame = {k: v / n for k, v in stages.items()}
     lost = [r["t"] for r in results if r["lost"]]
     recovered = [r["t"] for r in results if r["recovered"]]
-    (req.out / "frames.json").write_text(json.dumps({"lost": lost, "recovered": recovered, "energy": [r["energy"] for r in results]}))
+    (req.out / "frames.json").write_text(json.dumps({
+        "frame_index": [r["t"] for r in results], "lost": lost, "recovered": recovered,
+        "energy": [r["energy"] for r in results], "confidence": [r.get("confidence", 1.0) for r in results],
+    }))
     if req.overlays:
         out = model(poses)
         write_take_overlays(req.out, take, out.vertices, model.faces, out.joints, index)

@@ -40,6 +40,7 @@ class FrameResult:
     lost: bool
     recovered: bool
     seconds: dict[str, float] = field(default_factory=dict)
+    confidence: float = 1.0  # reference energy level / this frame's energy, at most 1
 
 
 class Tracker:
@@ -143,8 +144,8 @@ class Tracker:
         secs["refinement"] = time.perf_counter() - t2
         e = float(energy_of(pose[None])[0])
         lost = recovered = False
-        if self.cfg.loss.enabled and self.cfg.sampler.enabled and len(self._energy_history) >= 3:
-            level = float(np.median(self._energy_history[-self.cfg.loss.history:]))
+        level = self.energy_level()
+        if self.cfg.loss.enabled and self.cfg.sampler.enabled and level is not None:
             if e > self.cfg.loss.energy_ratio * level:
                 lost = True
                 t3 = time.perf_counter()
@@ -158,7 +159,16 @@ class Tracker:
         secs["raster"] = energy.timings["raster"]
         secs["energy"] = energy.timings["energy"]
         secs["total"] = time.perf_counter() - t0
-        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs)
+        conf = 1.0 if level is None else float(min(1.0, level / max(e, 1e-12)))
+        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf)
+
+    def energy_level(self) -> float | None:
+        """The reference energy a frame is judged against (None before 3 tracked frames)."""
+        hist = [x for x in self._energy_history if np.isfinite(x)]
+        if len(hist) < 3:
+            return None
+        n = self.cfg.loss.history
+        return float(np.median(hist[:n] if self.cfg.loss.reference == "anchored" else hist[-n:]))
 
     def _sample(self, energy_of, start: torch.Tensor, scale: float):
         lower = self.model.skeleton.lower
