@@ -232,6 +232,13 @@ def test_cli_runs_and_reports(tmp_path, tiny_take, capsys):
     assert main(["experiment", str(p), "--dry-run"]) == 0
     text = capsys.readouterr().out
     assert "1 takes x 2 variants = 2 runs" in text and "refine.lambda_reg=1.0" in text
+    assert main(["experiment", str(p), "--dry-run", "--frames", "1:2"]) == 0
+    assert "frames 1:2" in capsys.readouterr().out
+    assert main(["experiment", str(p), "--dry-run", "--frames", "x"]) == 2
+    assert "frames" in capsys.readouterr().err
+    shipped = ROOT / "experiments" / "ablations" / "isa.yaml"
+    assert main(["experiment", str(shipped), "--dry-run", "--tier", "small", "--takes", "nosuch"]) == 2
+    assert "'nosuch' is not in tier 'small'" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- shipped files

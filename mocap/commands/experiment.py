@@ -15,6 +15,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run each run as a Ray task: 'local' starts a local instance, else a cluster address")
     p.add_argument("--tier", default=None, help="replace the file's suite tier (small, dev, full)")
+    p.add_argument("--takes", default=None, help="comma-separated suite takes to use instead of the file's")
+    p.add_argument("--frames", default=None, help="timeline frames A:B instead of the file's (quick checks)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key of every variant of our tracker, e.g. sampler.isa.iterations=10")
     p.add_argument("--dry-run", action="store_true", help="check the file and list the grid; run nothing")
@@ -32,10 +34,21 @@ def run(args) -> int:
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
     spec, here = load_experiment(args.file, tier=args.tier)
+    if args.takes is not None:
+        spec.takes.names = [t for t in args.takes.split(",") if t]
+    if args.frames is not None:
+        from mocap.experiment.schema import frame_range
+
+        frame_range(args.frames)  # one-line error on a bad range
+        spec.track.frames = args.frames
     if args.dry_run:
         variants = resolve_variants(spec, here, args.set)
         takes = resolve_takes(spec.takes, here)
+        from mocap.experiment.schema import describe_spec
+
+        h = describe_spec(spec)
         print(f"{spec.name}: {len(takes)} takes x {len(variants)} variants = {len(takes) * len(variants)} runs")
+        print(f"  frames {h['frames']}, {h['track']}, tier {h['tier']}, base {h['base']}")
         for t in takes:
             state = "" if t.synth is None or (t.path / "synth.json").is_file() else " (to generate)"
             print(f"  take {t.name}: {t.path}{state}")

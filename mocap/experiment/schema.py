@@ -281,7 +281,7 @@ def describe_spec(spec: ExperimentSpec) -> dict[str, str]:
         "takes": "; ".join(takes),
         "tier": t.tier if t.suite else "-",
         "frames": f"{a}:{'' if b is None else b}",
-        "track": f"init {tr.init}, shape {tr.shape}, cameras {tr.cameras if tr.cameras is not None else 'all'}",
+        "track": f"init {tr.init}, shape {_short(tr.shape)}, cameras {tr.cameras if tr.cameras is not None else 'all'}",
         "base": spec.base or "(defaults)",
         "set": ", ".join(f"{k}={_short(v)}" for k, v in spec.set.items()) or "-",
     }
