@@ -54,6 +54,8 @@ def run_file(path: Path, out: Path, **kw):
 
 
 def test_schema_errors_name_the_key(tmp_path, tiny_take):
+    from mocap.experiment.takes import resolve_takes
+
     bad = [
         ({"variantz": {}}, "variantz"),
         ({"variants": {"a": {"sett": {}}}}, "variants.a.sett"),
@@ -64,6 +66,9 @@ def test_schema_errors_name_the_key(tmp_path, tiny_take):
         ({"variants": {"a": {"track": {"cameras": True}}}}, "cameras"),
         ({"variants": {"a": {}}, "metrics": {"lost_cm": "ten"}}, "metrics.lost_cm"),
         ({"variants": {}}, "variants"),
+        ({"variants": {"a": {}, "b": {"label": "a"}}}, "label 'a'"),
+        ({"variants": {"a": {}}, "track": {"frames": [5, 2]}}, "track.frames"),
+        ({"variants": {"a": {}}, "takes": {"folders": ["/no/such/take"]}}, "/no/such/take"),
     ]
     for extra, needle in bad:
         data = {"takes": {"folders": [str(tiny_take)]}, **extra}
@@ -72,6 +77,7 @@ def test_schema_errors_name_the_key(tmp_path, tiny_take):
         with pytest.raises(ConfigError) as e:
             spec, here = load_experiment(p)
             resolve_variants(spec, here)
+            resolve_takes(spec.takes, here)
         msg = str(e.value)
         assert needle in msg and "\n" not in msg, (extra, msg)
 

@@ -127,7 +127,8 @@ def _metrics(result: Path, take: Path, lost_cm: float) -> dict | None:
 def execute(job: Job, progress: bool = False) -> dict:
     """Run one job (resuming its checkpoint), evaluate it, write run.json; returns the record.
 
-    A MocapError (bad input of this run) becomes a record with status "failed"; Ctrl-C passes.
+    An error of this run (bad input, or a crash) becomes a record with status "failed" (the
+    traceback in ``error.txt``), so the other runs go on; Ctrl-C passes.
     """
     from mocap.config import from_dict
     from mocap.track.run import TrackRequest
@@ -155,8 +156,9 @@ def execute(job: Job, progress: bool = False) -> dict:
         summary = method.run(req, cfg)
         wall = time.perf_counter() - t0
         metrics = _metrics(req.out, take, job.lost_cm)
-    except MocapError as e:
-        rec.update(status="failed", error=str(e).splitlines()[0] if str(e) else type(e).__name__)
+    except Exception as e:  # this run failed: the others go on; the next invocation tries it again
+        first = str(e).splitlines()[0] if str(e) else ""
+        rec.update(status="failed", error=first if isinstance(e, MocapError) else f"{type(e).__name__}: {first}")
         (run_dir / "error.txt").write_text(traceback.format_exc(), encoding="utf-8")
         return rec
     rec.update(

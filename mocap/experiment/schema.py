@@ -263,7 +263,10 @@ def resolve_variants(spec: ExperimentSpec, here: Path | None, extra_set: list[st
             topts = from_dict(TrackOptions, merge(track_base, v.track), prefix="track.")
         except ConfigError as e:
             raise ConfigError(f"{where}: {e}") from None
-        out.append(Variant(name, v.label or name, v.method, config, topts, _describe(v, v.track)))
+        label = v.label or name
+        if label in {x.label for x in out}:
+            raise ConfigError(f"{where}: label '{label}' is used by another variant (labels must be unique)")
+        out.append(Variant(name, label, v.method, config, topts, _describe(v, v.track)))
     return out
 
 
