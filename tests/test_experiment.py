@@ -160,7 +160,7 @@ def test_second_run_does_nothing_and_a_changed_variant_reruns_alone(first_run, t
     monkeypatch.setattr(Tracker, "track_frame", counting)
     again = run_file(p, out)
     assert not again.ran and len(again.cached) == 2 and calls["n"] == 0
-    # change one variant: only it runs (here in a pool of 2 worker processes)
+    # change one variant: only it runs (here through the process pool, --workers 2)
     data = yaml.safe_load(p.read_text())
     data["variants"]["refine_only"]["set"]["refine.lambda_reg"] = 4.0
     p2 = folder / "exp2.yaml"
