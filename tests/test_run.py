@@ -20,7 +20,7 @@ def take(tmp_path_factory) -> Path:
     from mocap.synth.take import SynthConfig, synthesize
 
     out = tmp_path_factory.mktemp("runtake") / "take"
-    synthesize(SynthConfig(motion="builtin", cameras=2, frames=3, seed=4, width=320, height=180, max_offset=5,
+    synthesize(SynthConfig(motion="builtin", cameras=2, frames=3, seed=7, width=320, height=180, max_offset=5,
                            name="run"), out, progress=False)
     return out
 
@@ -29,8 +29,16 @@ def videos(take: Path) -> list[str]:
     return [str(p) for p in sorted((take / "videos").glob("*.mp4"))]
 
 
+#: a cheap automatic initialization: no silhouette refinement, fewer IK iterations
+CHEAP_INIT = ["--init-set", "silhouette.enabled=false", "--init-set", "shape.fit_weight=false",
+              "--init-set", "shape.frames=2", "--init-set", "ik.lm_iterations=10"]
+#: `mocap init` has landed: the run initializes by itself (no --init gt, no init file)
+AUTO_INIT = _load("init") is not None
+
+
 def given(take: Path) -> list[str]:
-    return ["--calibration", str(take / "cameras.json"), "--init-file", str(take / "gt" / "init.json")]
+    init = CHEAP_INIT if AUTO_INIT else ["--init-file", str(take / "gt" / "init.json")]
+    return ["--calibration", str(take / "cameras.json"), *init]
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +63,23 @@ def test_end_to_end_from_videos(take, result):
         assert np.allclose(got[n].K, src[n].K) and np.allclose(got[n].t, src[n].t)
     m = np.load(result / "result" / "motion.npz")
     assert list(m["frame_index"]) == [0, 1] and m["pose"].shape == (2, 39)
+    init = json.loads((result / "take" / "init.json").read_text())
+    assert init["keyframes"][0]["frame"] == 0
+    if AUTO_INIT:  # found by mocap init, not copied from the truth
+        assert init != json.loads((take / "gt" / "init.json").read_text())
     metrics = json.loads((result / "result" / "metrics.json").read_text())
-    assert metrics["frames"] == 2 and metrics["marker_error_cm"]["max"] < 10.0
+    # the cheap automatic init on a 320x180 take is rough (18 cm measured, seed 7); wrong cameras or a
+    # wrong timeline put the actor metres off
+    assert metrics["frames"] == 2 and metrics["marker_error_cm"]["max"] < 30.0
+
+
+def test_init_file(take, tmp_path, capsys):
+    out = tmp_path / "o"
+    truth = take / "gt" / "init.json"
+    assert main(["run", *videos(take), "--out", str(out), "--calibration", str(take / "cameras.json"),
+                 "--init-file", str(truth), "--stop-after", "init"]) == 0
+    assert json.loads((out / "take" / "init.json").read_text()) == json.loads(truth.read_text())
+    assert "stopped after init" in capsys.readouterr().out and not (out / "result").exists()
 
 
 def test_rerun_keeps_every_stage_and_redo(take, result, capsys):

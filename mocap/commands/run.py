@@ -55,6 +55,8 @@ def add_arguments(p) -> None:
     p.add_argument("--frames", default=None, metavar="A:B", help="timeline frames to track (B exclusive)")
     p.add_argument("--offsets", default=None, metavar="NAME=FRAMES,...", help="sync offsets by hand instead of the flash")
     p.add_argument("--init-file", type=Path, default=None, metavar="FILE", help="use this init.json instead of mocap init")
+    p.add_argument("--init-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="mocap init setting override (repeatable), e.g. silhouette.steps=4")
     p.add_argument("--gt", type=Path, default=None, metavar="TAKE", help="score the result against this take's gt/")
     p.add_argument("--width", type=int, default=None,
                    help="downscale wider videos to this width (the paper works at 960); intrinsics follow")
@@ -239,7 +241,10 @@ def _stage_init(step, args, take: Path) -> None:
         shutil.copyfile(args.init_file, take / "init.json")
         return
     step("init", "pose at the key frames and actor shape (mocap init)")
-    _call(["init", str(take)], "init", hint="pass --init-file FILE to give init.json")
+    argv = ["init", str(take)] + (["--track-config", str(args.config)] if args.config is not None else [])
+    for s in args.init_set:
+        argv += ["--set", s]
+    _call(argv, "init", hint="pass --init-file FILE to give init.json")
 
 
 def _stage_track(step, args, take: Path, result: Path) -> None:
