@@ -41,7 +41,9 @@ class SfmOptions:
     """camera_model: COLMAP model of every video (SIMPLE_RADIAL, RADIAL, OPENCV, ...);
     max_features: SIFT features per image; overlap: sequential neighbours matched within a video;
     cross: match across videos; refine_principal_point: free cx, cy in the final bundle adjustment;
-    init_min_tri_angle: degrees, the initial pair's triangulation angle; threads; seed."""
+    init_min_tri_angle: degrees, the initial pair's triangulation angle; focal_prior_hfov: the
+    horizontal field of view (degrees) of the initial focal length (a phone's main camera in video:
+    about 63 to 72); refine_focal: let bundle adjustment refine it; threads; seed."""
 
     camera_model: str = "RADIAL"
     max_features: int = 4096
@@ -49,6 +51,8 @@ class SfmOptions:
     cross: bool = True
     refine_principal_point: bool = False
     init_min_tri_angle: float = 8.0
+    focal_prior_hfov: float = 67.0
+    refine_focal: bool = True
     threads: int = 2
     seed: int = 0
 
@@ -116,6 +120,16 @@ def _pairs(videos: list[VideoFrames], overlap: int, cross: bool) -> list[tuple[s
 
 def run_sfm(videos: list[VideoFrames], masks: dict[tuple[str, int], np.ndarray], work: Path,
             opts: SfmOptions, progress=None) -> SfmResult:
+    """See :func:`_run_sfm`; pycolmap's own exceptions become a one-line CalibrationError."""
+    try:
+        return _run_sfm(videos, masks, work, opts, progress)
+    except (RuntimeError, ValueError, OSError) as e:
+        first = (str(e).strip().splitlines() or [e.__class__.__name__])[0]
+        raise CalibrationError(f"structure from motion failed: {first}") from None
+
+
+def _run_sfm(videos: list[VideoFrames], masks: dict[tuple[str, int], np.ndarray], work: Path,
+             opts: SfmOptions, progress=None) -> SfmResult:
     """Reconstruct the sampled frames of ``videos`` (masks: {(name, frame): (h, w) uint8, 0 = ignore}).
 
     ``progress(stage: str)`` is called before each step. Raises CalibrationError when the videos
@@ -149,6 +163,8 @@ def run_sfm(videos: list[VideoFrames], masks: dict[tuple[str, int], np.ndarray],
         reader = pycolmap.ImageReaderOptions()
         reader.camera_model = opts.camera_model
         reader.mask_path = str(mask_dir)
+        # COLMAP's initial focal length is factor * max(w, h); videos are landscape or portrait
+        reader.default_focal_length_factor = float(0.5 / np.tan(np.radians(opts.focal_prior_hfov) / 2))
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = opts.threads
         extraction.sift.max_num_features = opts.max_features
@@ -175,6 +191,8 @@ def run_sfm(videos: list[VideoFrames], masks: dict[tuple[str, int], np.ndarray],
         mopts.multiple_models = True
         mopts.min_model_size = 3
         mopts.extract_colors = False
+        mopts.ba_refine_focal_length = bool(opts.refine_focal)
+        mopts.mapper.abs_pose_refine_focal_length = bool(opts.refine_focal)
         mopts.mapper.init_min_tri_angle = float(opts.init_min_tri_angle)
         mopts.mapper.num_threads = opts.threads
         mopts.mapper.random_seed = int(opts.seed)
