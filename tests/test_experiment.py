@@ -108,6 +108,20 @@ def test_grid_expansion_and_configs(tmp_path, tiny_take):
     assert variants[0].config.sampler.isa.spread_joint == 0.06  # default.yaml's, kept
     assert not variants[1].config.sampler.enabled
     assert variants[2].track.cameras == 1 and variants[2].label == "1 camera"
+    # the same in TOML
+    toml = tmp_path / "exp.toml"
+    toml.write_text(f'''name = "t"
+[takes]
+folders = ["{tiny_take}"]
+[track]
+frames = [0, 3]
+[variants.base]
+[variants.no_isa]
+set = {{"sampler.enabled" = false}}
+''')
+    spec_t, here_t = load_experiment(toml)
+    vt = resolve_variants(spec_t, here_t)
+    assert [v.name for v in vt] == ["base", "no_isa"] and not vt[1].config.sampler.enabled
     # the command line's --set reaches every variant of our tracker
     vs = resolve_variants(spec, here, ["refine.lambda_reg=5.0"])
     assert all(v.config.refine.lambda_reg == 5.0 for v in vs)
