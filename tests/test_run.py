@@ -73,11 +73,14 @@ def test_end_to_end_from_videos(take, result):
     assert metrics["frames"] == 2 and metrics["marker_error_cm"]["max"] < 30.0
 
 
-def test_init_file(take, tmp_path, capsys):
+def test_init_file_and_offsets_by_hand(take, tmp_path, capsys):
     out = tmp_path / "o"
     truth = take / "gt" / "init.json"
+    offsets = json.loads((take / "sync.json").read_text())["offsets"]
+    given_offsets = ",".join(f"{n}={o}" for n, o in offsets.items())
     assert main(["run", *videos(take), "--out", str(out), "--calibration", str(take / "cameras.json"),
-                 "--init-file", str(truth), "--stop-after", "init"]) == 0
+                 "--init-file", str(truth), "--offsets", given_offsets, "--stop-after", "init"]) == 0
+    assert json.loads((out / "take" / "sync.json").read_text())["method"] == "manual"
     assert json.loads((out / "take" / "init.json").read_text()) == json.loads(truth.read_text())
     assert "stopped after init" in capsys.readouterr().out and not (out / "result").exists()
 
