@@ -275,12 +275,10 @@ def test_shipped_files_expand_to_valid_configs(path):
     spec, here = load_experiment(path)
     assert spec.note.strip(), f"{path.name} must say what it reproduces"
     assert spec.takes.suite and spec.takes.tier == "dev"
-    methods = available_methods()
-    missing = [v.method for v in spec.variants.values() if v.method not in methods]
-    if missing:  # the baselines land in mocap.baselines (their own issue); the rest must expand now
-        spec.variants = {k: v for k, v in spec.variants.items() if v.method in methods}
+    methods = available_methods()  # ours and the baselines of mocap.baselines
+    assert all(v.method in methods for v in spec.variants.values()), methods
     variants = resolve_variants(spec, here)
-    assert len(variants) >= 2 or missing
+    assert len(variants) >= 2
     takes = resolve_takes(spec.takes, here)  # the tier's takes exist in the suite (not generated here)
     assert takes and all(t.synth is not None and t.synth.frames <= 100 for t in takes)
     for v in variants:
