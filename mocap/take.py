@@ -4,6 +4,11 @@
 timeline: timeline frame t of camera NAME is video frame ``t + offsets[NAME]``. Videos are
 undistorted once when read (the contract), so everything downstream is pinhole; the cameras
 the take hands out are the undistorted ones.
+
+Phone footage: frames are read upright (the display matrix / rotate tag that phones write is
+applied, so cameras.json describes the upright frame); ``scale`` reads every video downscaled
+(intrinsics follow); a variable-rate video, or cameras at different rates, are refused with one
+line (``mocap run --fps`` resamples them onto one timeline, :mod:`mocap.sync.timeline`).
 """
 
 from __future__ import annotations

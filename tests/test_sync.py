@@ -2,12 +2,10 @@
 of brightness, bad --offsets: one line and a non-zero exit; the detector on brightness curves."""
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import av
 import numpy as np
 import pytest
 
