@@ -134,3 +134,16 @@ def test_detector_on_curves():
         detect_flash(np.r_[base[:100], base[100:] + 80], 30.0, name="step")
     with pytest.raises(InputError, match="no flash"):
         detect_flash(np.r_[base[:100], base[100:102] + 2, base[102:]], 30.0)
+
+
+def test_unequal_rates_are_refused_before_looking(synth_take, tmp_path, capsys):
+    frames = read_frames(next((synth_take / "videos").glob("*.mp4")))
+    take = tmp_path / "t"
+    _rewrite(take / "videos" / "a.mp4", frames)
+    w = H264Writer(take / "videos" / "b.mp4", frames.shape[2], frames.shape[1], 30.0, crf=18, preset="ultrafast")
+    for f in frames:
+        w.write(f)
+    w.close()
+    assert main(["sync", str(take), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "different frame rates (a 60 fps, b 30 fps)" in err and "\n" not in err
