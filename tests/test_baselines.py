@@ -15,13 +15,14 @@ from mocap.track.run import TrackRequest
 
 # small sampler budgets: the tests check the machinery and a loose accuracy bound, not the numbers
 FAST = {
-    "posecut": ["sampler.iterations=2", "sampler.extra_particles=6", "checkpoint_every=1"],
-    "hasler": ["iterations=2", "sampler.iterations=3", "sampler.extra_particles=10", "refine.outer_iterations=2",
-               "checkpoint_every=1"],
+    "posecut": ["triangles=2000", "sampler.iterations=2", "sampler.extra_particles=4", "checkpoint_every=1"],
+    "hasler": ["iterations=2", "sampler.iterations=2", "sampler.extra_particles=6", "later_iterations=1",
+               "refine.outer_iterations=1", "checkpoint_every=1"],
 }
-# measured on the tiny take (frames 0-2, FAST settings): see the report in the issue;
-# the bound keeps a margin over the worst frame measured
-BOUND_CM = {"posecut": 9.0, "hasler": 9.0}
+# worst frame measured on the tiny take (frames 0-2, FAST settings): PoseCut 5.6 cm, Hasler 4.5 cm;
+# the bounds keep a margin of about 1.6x (PoseCut drifts: its min-cut energy ranks a pose a few cm
+# off below the true one from frame 3 on)
+BOUND_CM = {"posecut": 9.0, "hasler": 7.5}
 
 
 def _disc_image(seed=0, H=48, W=64, noise=0.25):
@@ -102,12 +103,25 @@ def _track(method, take, out, frames=(0, 3), resume=False, extra=()):
                            progress=False), cfg)
 
 
+@pytest.fixture(scope="module")
+def tracked(tiny_take, tmp_path_factory):
+    """method -> (result folder, summary) of a straight run over frames 0-2 (run once, on demand)."""
+    runs = {}
+
+    def get(method):
+        if method not in runs:
+            out = tmp_path_factory.mktemp("baseline") / method
+            runs[method] = (out, _track(method, tiny_take, out))
+        return runs[method]
+
+    return get
+
+
 @pytest.mark.parametrize("method", ["posecut", "hasler"])
-def test_baseline_tracks_the_tiny_take(method, tiny_take, tmp_path):
+def test_baseline_tracks_the_tiny_take(method, tracked, tiny_take):
     from mocap.evaluate import evaluate
 
-    out = tmp_path / method
-    summary = _track(method, tiny_take, out)
+    out, summary = tracked(method)
     assert summary["frames"] == 3 and summary["seconds_per_frame"] > 0
     m = np.load(out / "motion.npz")
     for key in ("pose", "dof_names", "frame_index", "joints", "joint_names", "keypoints_coco17", "vertices",
@@ -121,16 +135,15 @@ def test_baseline_tracks_the_tiny_take(method, tiny_take, tmp_path):
     assert info["method"] == method and info["info"][1]["graph_cuts"] > 0
     metrics = evaluate(out, tiny_take, plot=False)
     per_frame = metrics["marker_error_cm"]["per_frame"]
+    print(method, "marker error per frame (cm):", per_frame)
     assert per_frame[0] < 1.5
     assert max(per_frame) < BOUND_CM[method], per_frame
 
 
-def test_posecut_resume_equals_straight_run(tiny_take, tmp_path, monkeypatch):
+def test_posecut_resume_after_kill_equals_straight_run(tracked, tiny_take, tmp_path, monkeypatch):
     from mocap.baselines import posecut
 
-    fast = ["sampler.iterations=1", "sampler.extra_particles=2"]
-    straight = tmp_path / "straight"
-    _track("posecut", tiny_take, straight, extra=fast)
+    straight, _ = tracked("posecut")
     real = posecut._PoseCutTracker.__call__
     calls = {"n": 0}
 
@@ -143,9 +156,9 @@ def test_posecut_resume_equals_straight_run(tiny_take, tmp_path, monkeypatch):
     killed = tmp_path / "killed"
     monkeypatch.setattr(posecut._PoseCutTracker, "__call__", dying)
     with pytest.raises(KeyboardInterrupt):
-        _track("posecut", tiny_take, killed, extra=fast)
+        _track("posecut", tiny_take, killed)
     monkeypatch.setattr(posecut._PoseCutTracker, "__call__", real)
-    _track("posecut", tiny_take, killed, resume=True, extra=fast)
+    _track("posecut", tiny_take, killed, resume=True)
     np.testing.assert_allclose(np.load(straight / "motion.npz")["pose"], np.load(killed / "motion.npz")["pose"],
                                atol=1e-6)
 

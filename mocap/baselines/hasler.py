@@ -85,7 +85,10 @@ class HaslerConfig:
         RefineConfig(ar_coeffs=(1.6, -0.6, 0.0), outer_iterations=3),
         "contour refinement: the project's eq. (8) solver with the tracker's damped AR(3)",
     )
-    prediction: Literal["previous", "ar"] = param("previous", "start pose: the previous frame's or AR(3)", "chosen")
+    prediction: Literal["previous", "ar"] = param(
+        "ar", "start pose: the previous frame's (PoseCut's) or the tracker's damped AR(3) extrapolation "
+        "(measured: 4.8 vs 5.1 cm mean over the tiny take's first 4 frames with PoseCut)", "chosen"
+    )
     checkpoint_every: int = param(5, "frames between checkpoints", "chosen")
 
     def validate(self) -> None:

@@ -76,7 +76,10 @@ class PoseCutConfig:
     prior_weight: float = param(
         0.02, "Gaussian pull toward the start pose in units of the initial spreads (as the tracker's; 0: none)", "chosen"
     )
-    prediction: Literal["previous", "ar"] = param("previous", "start pose: the previous frame's (the paper) or AR(3)", "chosen")
+    prediction: Literal["previous", "ar"] = param(
+        "ar", "start pose: the previous frame's (PoseCut's) or the tracker's damped AR(3) extrapolation "
+        "(measured: 4.8 vs 5.1 cm mean over the tiny take's first 4 frames with PoseCut)", "chosen"
+    )
     max_cuts_per_frame: int = param(4000, "refuse configs that need more graph cuts per frame than this", "chosen")
     checkpoint_every: int = param(5, "frames between checkpoints", "chosen")
 
