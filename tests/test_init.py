@@ -105,11 +105,13 @@ def test_triangulation_recovers_exact_keypoints(tiny_take):
 
 def test_shape_from_exact_limb_lengths():
     from mocap.init.config import ShapeConfig
+    from mocap.init.ik import torch_threads
     from mocap.init.shape import fit_phenotype, rest_keypoints, stature
 
     true = {"height": 0.3, "proportions": 0.45}
     X = rest_keypoints(true)[None]
-    ph, report = fit_phenotype(X, torch.ones(1, 17), ShapeConfig(iterations=1, search_steps=7, prior_weight=0.0))
+    with torch_threads(1):
+        ph, report = fit_phenotype(X, torch.ones(1, 17), ShapeConfig(iterations=1, search_steps=7, prior_weight=0.0))
     assert abs(stature(ph) - stature(true)) < 0.02 and report["relative_rms"] < 0.02
 
 

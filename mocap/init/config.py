@@ -21,7 +21,7 @@ class KeypointConfig:
 class IKConfig:
     """Inverse kinematics of the 39-DoF skeleton to the keypoints (Adam by autograd, clamped)."""
 
-    sigma_3d: float = param(0.03, "metres: scale of the triangulated-keypoint residual")
+    sigma_3d: float = param(0.1, "metres: scale of the triangulated-keypoint residual (weak: two close views give poor depth; 0.03 was 0.6 cm worse on take1)")
     sigma_2d: float = param(4.0, "pixels: scale of the reprojected-keypoint residual")
     weight_2d: float = param(1.0, "weight of the 2D reprojection term next to the 3D one")
     prior_sigma: float = param(0.7, "radians: spread of the pose prior toward rest (unobserved DoFs)")
@@ -31,6 +31,8 @@ class IKConfig:
     steps: int = param(300, "Adam steps on all 39 DoFs")
     lr: float = param(0.03, "Adam step size (radians / metres)")
     max_reprojection_px: float = param(25.0, "a triangulated keypoint reprojecting worse than this is dropped")
+    search_frames: int = param(6, "a key frame whose torso two views disagree on starts from the nearest good frame this close")
+    gate_px: float = param(30.0, "then a view whose median keypoint is farther than this from that start is not used")
 
 
 @dataclass
@@ -40,6 +42,7 @@ class ShapeConfig:
     fit: bool = param(True, "fit the phenotype (false: anny's average, every value 0.5)")
     frames: int = param(10, "frames spread over the take whose triangulated limbs give the lengths (with the key frames)")
     names: list[str] = param(["height", "proportions"], "phenotype values fitted to the limb lengths")
+    max_relative_rms: float = param(0.2, "limb lengths fitted worse than this (relative RMS) keep the template (take1: 0.09; a failing view: 0.41)")
     prior_weight: float = param(0.02, "pull of every fitted value toward 0.5 (relative length units)")
     iterations: int = param(2, "coordinate-search sweeps over the fitted values")
     search_steps: int = param(8, "golden-section steps per value and sweep")
@@ -67,3 +70,4 @@ class InitConfig:
     ik: IKConfig = param(IKConfig(), "inverse kinematics")
     shape: ShapeConfig = param(ShapeConfig(), "actor shape")
     silhouette: SilhouetteConfig = param(SilhouetteConfig(), "silhouette refinement")
+    threads: int = param(1, "torch threads during init (0: torch's default); small ops, and on a shared 2-core CPU 2 threads ran 10x slower")

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -246,6 +247,23 @@ def _lm(model, pose, X, w3, views, cfg: IKConfig, active: slice, iterations: int
     return pose
 
 
+@contextlib.contextmanager
+def torch_threads(count: int = 1):
+    """Run small-tensor work on ``count`` threads (0: leave torch's setting). IK ops are on
+    ~40 x 39 poses; on the shared 2-core machine two threads made each op ~15x slower (45 s ->
+    2.9 s for the same fit), and the phenotype search 12.5 s -> 1.4 s."""
+    n = torch.get_num_threads()
+    if count > 0:
+        torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+one_thread = torch_threads
+
+
 def fit_pose(
     model: BodyModel,
     X: Tensor | None,
@@ -277,7 +295,12 @@ def fit_pose(
             raise InputError("no starting pose: the hips and shoulders are not triangulated in every frame")
         init = model.rest_pose(F)
         init[:, :6] = initial_global(model, X, w3).to(dtype)
-    pose = model.clamp(init.detach().clone().to(dtype))
+    with one_thread():
+        return _fit(model, X, w3, views, cfg, init)
+
+
+def _fit(model, X, w3, views, cfg: IKConfig, init: Tensor) -> tuple[Tensor, Tensor]:
+    pose = model.clamp(init.detach().clone().to(model.dtype))
     if cfg.solver == "lm":
         with torch.no_grad():
             if cfg.global_steps > 0:

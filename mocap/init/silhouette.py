@@ -26,7 +26,8 @@ def strided_masks(masks: Tensor, stride: int) -> Tensor:
 
 
 def silhouette_error(model: BodyModel, pose: Tensor, views: Views, masks: Tensor, cfg: SilhouetteConfig) -> Tensor:
-    """Normalized silhouette mismatch per frame and view (F, C), differentiable in ``pose``.
+    """Normalized silhouette mismatch per frame and view (F, C), differentiable in ``pose``
+    (0 for a view without any keypoint confidence).
 
     pose (F, 39); masks (F, C, H', W') already strided (:func:`strided_masks`), in [0, 1].
     """
@@ -41,7 +42,8 @@ def silhouette_error(model: BodyModel, pose: Tensor, views: Views, masks: Tensor
     )  # (F, C, H', W')
     cov = cov[..., : masks.shape[-2], : masks.shape[-1]]
     area = masks.sum((-1, -2)).clamp_min(1.0)
-    return ((cov - masks) ** 2).sum((-1, -2)) / area
+    used = (views.conf.sum(-1) > 0).to(cov.dtype)  # views dropped for their keypoints: mask unused too
+    return used * ((cov - masks) ** 2).sum((-1, -2)) / area
 
 
 def refine_silhouette(
