@@ -46,7 +46,7 @@ class ShapeConfig:
     prior_weight: float = param(0.02, "pull of every fitted value toward 0.5 (relative length units)")
     iterations: int = param(2, "coordinate-search sweeps over the fitted values")
     search_steps: int = param(8, "golden-section steps per value and sweep")
-    fit_weight: bool = param(True, "choose 'weight' (girth) by the silhouette overlap with the masks")
+    fit_weight: bool = param(False, "choose 'weight' (girth) by the silhouette overlap with the MediaPipe masks (off: the scores differed by <1.5 % and picked 0.3 for a true 0.57 and 0.7 for a true 0.21)")
     weight_values: list[float] = param([0.3, 0.5, 0.7], "candidate 'weight' values tried against the masks")
 
 
