@@ -170,6 +170,7 @@ def test_posecut_resume_after_kill_equals_straight_run(tracked, tiny_take, tmp_p
     (HaslerConfig, {"iterations": 0}, "iterations"),
     (HaslerConfig, {"iterations": "five"}, "iterations"),
     (HaslerConfig, {"spread_decay": 1.5}, "spread_decay"),
+    (HaslerConfig, {"device": "cuda"}, "device"),
 ])
 def test_config_errors_are_one_line(cls, data, word, tiny_take, tmp_path):
     with pytest.raises(ConfigError) as e:

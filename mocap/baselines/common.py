@@ -302,7 +302,7 @@ def run_baseline(req: TrackRequest, cfg: Any, method: str, make_tracker: Tracker
 
     if cfg.checkpoint_every < 1:
         raise ConfigError(f"checkpoint_every must be >= 1, got {cfg.checkpoint_every}")
-    device = resolve_device(cfg.device)
+    device = resolve_device("cpu" if cfg.device == "auto" else cfg.device)
     take = Take.open(req.take, cameras=req.cameras, init=req.init)
     try:
         if take.init is None:

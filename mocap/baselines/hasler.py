@@ -26,7 +26,6 @@ import dataclasses
 import time
 from typing import Literal
 
-import cv2
 import numpy as np
 import torch
 
@@ -62,7 +61,10 @@ class HaslerConfig:
     """The Hasler et al. 2009 baseline: segmentation and silhouette pose fitting, alternated per frame."""
 
     seed: int = param(0, "seed of every random choice (same seed, same result)", "chosen")
-    device: Literal["auto", "cpu", "cuda"] = param("cpu", "where the body and rasterizer tensors live (cuts run on the CPU)", "chosen")
+    device: Literal["auto", "cpu"] = param(
+        "cpu", "where the tensors live: the CPU ('auto' too), since the graph cuts and the rasterizer's "
+        "static-part cache are CPU code", "chosen"
+    )
     triangles: int = param(5000, "triangles of the decimated anny mesh", "chosen")
     iterations: int = param(5, "segmentation + pose-fitting rounds per frame (Fig. 15 reports 1 and 5)", "chosen")
     segmentation: SegmentationConfig = param(SegmentationConfig(), "colour models, window and pairwise terms")

@@ -61,7 +61,10 @@ class PoseCutConfig:
     """The PoseCut baseline: graph-cut segmentation with a pose-conditioned shape prior, per frame."""
 
     seed: int = param(0, "seed of every random choice (same seed, same result)", "chosen")
-    device: Literal["auto", "cpu", "cuda"] = param("cpu", "where the body and rasterizer tensors live (cuts run on the CPU)", "chosen")
+    device: Literal["auto", "cpu"] = param(
+        "cpu", "where the tensors live: the CPU ('auto' too), since the graph cuts and the rasterizer's "
+        "static-part cache are CPU code", "chosen"
+    )
     triangles: int = param(5000, "triangles of the decimated anny mesh", "chosen")
     segmentation: SegmentationConfig = param(SegmentationConfig(), "colour models, window and pairwise terms")
     shape_weight: float = param(1.0, "weight of the shape prior -log p(x_i | Theta)", "chosen")
