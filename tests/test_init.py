@@ -190,3 +190,27 @@ def test_cli_errors(tiny_take, tmp_path, capsys):
     assert main(["init", str(take_dir), "--set", "ik.nope=1"]) == 2
     errs = capsys.readouterr().err.strip().splitlines()
     assert len(errs) == 3 and "--frames" in errs[0] and "outside" in errs[1] and "nope" in errs[2]
+
+
+def test_one_view_start_when_views_disagree(tiny_take):
+    """The fallback for a key frame no two views agree on: a start from one view alone.
+
+    Measured on the tiny take's frame 0 with the true shape: pelvis 13 cm, MPJPE 15 cm (depth
+    from the torso's pixel length); bounds 30 cm.
+    """
+    from mocap.body import BodyModel
+    from mocap.init.config import InitConfig
+    from mocap.init.ik import model_keypoints, torch_threads
+    from mocap.init.pipeline import _monocular_start, _views_as, observe
+    from mocap.take import Take
+
+    take = Take.open(tiny_take, init="gt")
+    gt = np.load(tiny_take / "gt" / "motion.npz")
+    cfg = InitConfig()
+    obs = observe(take, [0], cfg, progress=False, segment=False)
+    model = BodyModel.create(take.init["shape"]["phenotype"])
+    with torch_threads(1):
+        pose = _monocular_start(model, _views_as(obs.views, model.dtype), cfg, 0)
+    pelvis = float((model(pose).joints[0, 0] - torch.as_tensor(gt["joints"][0, 0])).norm()) * 100
+    mpjpe = float((model_keypoints(model, pose)[0] - torch.as_tensor(gt["keypoints_coco17"][0])).norm(dim=-1).mean()) * 100
+    assert pelvis < 30.0 and mpjpe < 30.0, (pelvis, mpjpe)
