@@ -9,9 +9,10 @@ Steps (all on the CPU):
 3. matching of an explicit pair list (``pycolmap.match_image_pairs``): within each video the
    ``overlap`` following sampled frames (sequential), across videos every pair of sampled frames;
    each pair geometrically verified;
-4. ``pycolmap.incremental_mapping`` (incremental registration, triangulation, local and global
-   bundle adjustment); the model with the most registered images is kept; a final global bundle
-   adjustment with the principal points freed when ``refine_principal_point``.
+4. ``pycolmap.global_mapping`` (GLOMAP: rotation averaging, global positioning, bundle adjustment;
+   the default) or ``pycolmap.incremental_mapping`` (incremental registration, triangulation, local
+   and global bundle adjustment); the model with the most registered images is kept; a final
+   global bundle adjustment with the principal points freed when ``refine_principal_point``.
 
 Pixel conventions: COLMAP puts the pixel centre at +0.5; everything handed out here is OpenCV's
 (integer = centre) at the working size.
@@ -43,7 +44,13 @@ class SfmOptions:
     cross: match across videos; refine_principal_point: free cx, cy in the final bundle adjustment;
     init_min_tri_angle: degrees, the initial pair's triangulation angle; focal_prior_hfov: the
     horizontal field of view (degrees) of the initial focal length (a phone's main camera in video:
-    about 63 to 72); refine_focal: let bundle adjustment refine it; threads; seed."""
+    about 63 to 72); affine_features: affine-covariant DSP-SIFT (COLMAP's estimate_affine_shape +
+    domain_size_pooling; measured: 160-250 verified matches between handheld views 20 deg apart on
+    blurred ground texture where plain SIFT found 20-45, at 4x the extraction time); refine_focal: let bundle adjustment refine it (incremental mapper); mapper: "global"
+    (GLOMAP: rotation averaging, global positioning, bundle adjustment) or "incremental" (COLMAP's);
+    measured on a 3-camera take (cameras 20 deg apart, ground-dominated views): global registered all
+    27 sampled frames within 0.2-0.5 deg and focal lengths within 1.5 % in 21 s, incremental split it
+    into two models with 20 deg errors in 321 s; threads; seed."""
 
     camera_model: str = "RADIAL"
     max_features: int = 4096
@@ -52,6 +59,8 @@ class SfmOptions:
     refine_principal_point: bool = False
     init_min_tri_angle: float = 8.0
     focal_prior_hfov: float = 67.0
+    affine_features: bool = True
+    mapper: str = "global"
     refine_focal: bool = True
     threads: int = 2
     seed: int = 0
@@ -168,6 +177,8 @@ def _run_sfm(videos: list[VideoFrames], masks: dict[tuple[str, int], np.ndarray]
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = opts.threads
         extraction.sift.max_num_features = opts.max_features
+        extraction.sift.estimate_affine_shape = bool(opts.affine_features)
+        extraction.sift.domain_size_pooling = bool(opts.affine_features)
         pycolmap.extract_features(db_path, img_dir, image_names=names, camera_mode=pycolmap.CameraMode.PER_FOLDER,
                                   reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
 
@@ -192,12 +203,28 @@ def _run_sfm(videos: list[VideoFrames], masks: dict[tuple[str, int], np.ndarray]
         mopts.min_model_size = 3
         mopts.extract_colors = False
         mopts.ba_refine_focal_length = bool(opts.refine_focal)
-        mopts.mapper.abs_pose_refine_focal_length = bool(opts.refine_focal)
+        # a new image is registered with its video's current intrinsics (the prior, or what the
+        # bundle adjustments made of it); PnP with a free focal length on a few points can run
+        # away (measured: f 40 % short on a 3-camera take) and split the model
+        mopts.mapper.abs_pose_refine_focal_length = False
+        mopts.mapper.abs_pose_refine_extra_params = False
         mopts.mapper.init_min_tri_angle = float(opts.init_min_tri_angle)
         mopts.mapper.num_threads = opts.threads
         mopts.mapper.random_seed = int(opts.seed)
         sparse.mkdir(parents=True)
-        recs = pycolmap.incremental_mapping(db_path, img_dir, sparse, mopts)
+        if opts.mapper == "global":
+            gopts = pycolmap.GlobalPipelineOptions()
+            gopts.num_threads = opts.threads
+            gopts.random_seed = int(opts.seed)
+            gopts.min_model_size = 3
+            gopts.mapper.num_threads = opts.threads
+            gopts.mapper.random_seed = int(opts.seed)
+            gopts.mapper.bundle_adjustment.refine_focal_length = bool(opts.refine_focal)
+            recs = pycolmap.global_mapping(db_path, img_dir, sparse, gopts)
+        elif opts.mapper == "incremental":
+            recs = pycolmap.incremental_mapping(db_path, img_dir, sparse, mopts)
+        else:
+            raise CalibrationError(f"mapper must be 'global' or 'incremental', got {opts.mapper!r}")
         if not recs:
             raise CalibrationError("structure from motion found no initial image pair (too little texture "
                                    "or camera motion); try more frames (--every/--max-frames) or a larger --width")

@@ -30,6 +30,8 @@ def add_arguments(p) -> None:
                         "installed, else motion)")
     g.add_argument("--camera-model", default="RADIAL",
                    help="COLMAP camera model per video (default RADIAL; SIMPLE_RADIAL, OPENCV, ...)")
+    g.add_argument("--mapper", default="global", choices=("global", "incremental"),
+                   help="pycolmap's global (GLOMAP, default) or incremental mapper")
     g.add_argument("--refine-principal-point", action="store_true", help="free cx, cy in a final bundle adjustment")
     g.add_argument("--cameras", help="only these videos, comma separated")
     g.add_argument("--work", type=Path, help="keep COLMAP's database, images and model (WORK/sparse/best) here")
@@ -63,7 +65,7 @@ def run(args) -> int:
     if args.threads < 1:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
     sfm = SfmOptions(camera_model=args.camera_model.upper(), refine_principal_point=args.refine_principal_point,
-                     threads=args.threads, seed=args.seed)
+                     threads=args.threads, seed=args.seed, mapper=args.mapper)
     opts = CalibrateOptions(every=args.every, max_frames=args.max_frames, width=args.width, mask=args.mask,
                             actor_height=args.actor_height, scale_distance=args.scale_distance,
                             cameras=[c.strip() for c in args.cameras.split(",")] if args.cameras else None,
