@@ -125,3 +125,26 @@ def test_loss_config_checked():
         load_config(TrackConfig, None, ["loss.energy_ratio=0.9"])
     with pytest.raises(ConfigError, match="reference"):
         load_config(TrackConfig, None, ["loss.reference=sometimes"])
+
+
+def test_soft_model_view_term_in_refinement(tiny_take, tmp_path, monkeypatch):
+    """refine_soft_model_view > 0 adds the differentiable eq. (6) term to the refinement: it is
+    evaluated with gradients, and the frame still tracks within the bound."""
+    import mocap.track.tracker as tr
+    from mocap.evaluate import evaluate
+
+    calls = []
+    real = tr.soft_model_view_from_verts
+
+    def spy(verts, *a, **k):
+        e = real(verts, *a, **k)
+        calls.append(bool(e.requires_grad))
+        return e
+
+    monkeypatch.setattr(tr, "soft_model_view_from_verts", spy)
+    out = tmp_path / "soft"
+    # gradient-only model of the term, one round: the autograd Hessian costs 39 backward passes
+    run_track(tiny_take, out, frames=(0, 2),
+              overrides=["refine_soft_model_view=0.5", "refine.extra_hessian=false", "refine.outer_iterations=2"])
+    assert any(calls)  # evaluated with gradients (and without, in the step control)
+    assert evaluate(out, tiny_take, plot=False)["marker_error_cm"]["max"] < 8.0

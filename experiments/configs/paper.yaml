@@ -116,6 +116,8 @@ refine:  # gradient refinement, eqs. (8)-(10); AR(3) damped (constant-accelerati
   extra_weight: 1.0  # [chosen] weight of the extra term
   extra_hessian: true  # [chosen] shooting: model the extra term by its autograd Hessian (else its gradient only)
 use_refine: true  # [paper] run the gradient refinement after sampling
+refine_soft_model_view: 0.0  # [chosen] weight of the differentiable soft-coverage model-view term (eq. 6) added to the refinement, so refinement and sampling optimize the same thing (0 = off, the paper)
+refine_soft_sigma: 1.0  # [chosen] edge width of that term's soft coverage (pixels of the window grid)
 loss:  # tracking-loss detection
   enabled: true  # [chosen] judge each frame and re-initialize lost ones
   reference: anchored  # [chosen] energy level a frame is judged against: 'anchored' = the median of the first `history` tracked frames, kept (slow drift raises E_opt with the error: a running median follows it and never fires); 'running' = the median of the last `history` frames

@@ -119,8 +119,21 @@ class TrackConfig:
         "gradient refinement, eqs. (8)-(10); AR(3) damped (constant-acceleration extrapolation ran away)",
     )
     use_refine: bool = param(True, "run the gradient refinement after sampling", "paper")
+    refine_soft_model_view: float = param(
+        0.0, "weight of the differentiable soft-coverage model-view term (eq. 6) added to the refinement, "
+        "so refinement and sampling optimize the same thing (0 = off, the paper)", "chosen"
+    )
+    refine_soft_sigma: float = param(1.0, "edge width of that term's soft coverage (pixels of the window grid)", "chosen")
     loss: LossConfig = param(LossConfig(), "tracking-loss detection")
     prediction: Literal["ar", "previous"] = param(
         "ar", "starting pose: AR(3) extrapolation of the last poses, or the previous pose", "chosen"
     )
     checkpoint_every: int = param(5, "frames between checkpoints", "chosen")
+
+    def validate(self) -> None:
+        from mocap.errors import ConfigError
+
+        if self.refine_soft_model_view < 0 or not self.refine_soft_sigma > 0:
+            raise ConfigError("refine_soft_model_view must be >= 0 and refine_soft_sigma > 0")
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")

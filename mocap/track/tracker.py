@@ -19,7 +19,7 @@ import torch
 from mocap.body import BodyModel
 from mocap.body.partition import resolve_partition
 from mocap.cameras import project
-from mocap.energy import PoseEnergy, build_observation
+from mocap.energy import PoseEnergy, build_observation, soft_model_view_from_verts
 from mocap.optimize import hierarchical_isa, initial_spreads, refine_pose
 from mocap.optimize.regularizer import ar_prediction
 from mocap.take import Take
@@ -135,7 +135,15 @@ class Tracker:
         secs["sampling"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         if self.cfg.use_refine:
-            res = refine_pose(self.model, pose, cams, imgs, history, self.cfg.refine)
+            extra = None
+            w_soft = self.cfg.refine_soft_model_view
+            if w_soft > 0:
+                faces, sigma = self.model.faces, self.cfg.refine_soft_sigma
+
+                def extra(p: torch.Tensor) -> torch.Tensor:  # (1, 39) -> (): mean over cameras
+                    return w_soft * soft_model_view_from_verts(self.model.vertices(p), faces, obs, sigma).mean()
+
+            res = refine_pose(self.model, pose, cams, imgs, history, self.cfg.refine, extra_energy=extra)
             refined = res.pose
             # keep the refinement only when it does not break the appearance energy badly
             e_s, e_r = energy_of(torch.stack([pose, refined])).tolist()
