@@ -19,13 +19,12 @@ from mocap.cameras import read_cameras_json, write_cameras_json
 from mocap.cli import main
 from mocap.errors import CalibrationError, InputError
 
-# Measured on this take (2 cameras 15 deg apart, 20 timeline frames at 320x180, 10 sampled
-# frames per video, MediaPipe masks): orientation-aligned rotation 0.36 deg, relative rotation
-# 0.42 deg, aligned centres 0.19 % (max 0.95 %) of the 3.5 m camera-to-actor distance, up 6.5 deg,
-# scale -10 %. A 0.5 s take seen from two clusters of viewpoints leaves the ground's tilt weakly
-# determined; the 40- to 60-frame takes of benchmarks/results/calibrate.json do much better.
-BOUNDS = {"orient_rot_deg": 1.5, "relative_rot_deg": 1.5, "pos_pct_mean": 1.0, "pos_pct_max": 3.0,
-          "up_deg": 12.0, "scale_pct": 25.0}
+# Measured on this take (2 cameras 15 deg apart, 20 timeline frames at 320x180, 10 sampled frames
+# per video, MediaPipe masks, global mapper): orientation-aligned rotation 0.30 deg, relative
+# rotation 0.34 deg, aligned centres 0.16 % (max 1.15 %) of the camera-to-actor distance, up
+# 2.2 deg, scale -2.9 %. The 40- to 60-frame takes of benchmarks/results/calibrate.json do better.
+BOUNDS = {"orient_rot_deg": 1.0, "relative_rot_deg": 1.0, "pos_pct_mean": 0.8, "pos_pct_max": 3.0,
+          "up_deg": 6.0, "scale_pct": 10.0}
 
 
 def _err_line(capsys) -> str:
@@ -270,3 +269,17 @@ def test_compare_identical_is_zero(tmp_path):
     fig = compare_calibrations(rig, rig, 3.5)
     assert fig["rotation_deg"]["max"] < 1e-5 and fig["position_cm"]["max"] < 1e-6
     write_cameras_json(tmp_path / "d.json", rig)
+
+
+def test_motion_mask_finds_part_of_the_walker(synth_take):
+    from mocap.calibrate.frames import read_video
+    from mocap.calibrate.masks import motion_mask
+
+    v = read_video("cam1", synth_take / "videos" / "cam1.mp4", 320, None, 6, progress=False)
+    recall, false = [], []
+    for i in v.sampled[1:-1]:
+        m = motion_mask(v, i)
+        gt = cv2.imread(str(synth_take / "gt" / "masks" / "cam1" / f"{i:06d}.png"), 0) > 0
+        recall.append((m & gt).sum() / max(1, gt.sum()))
+        false.append((m & ~gt).sum() / (~gt).sum())
+    assert np.mean(recall) > 0.1 and np.mean(false) < 0.05, (recall, false)

@@ -8,8 +8,11 @@ Two methods, both from the video alone:
   pixel. It also gives the person's head-top and foot pixels used for the metric scale.
 * ``motion`` -- three-frame differencing after compensating the camera's own motion: the
   neighbours ``i - d`` and ``i + d`` are warped onto frame ``i`` with a RANSAC homography of
-  tracked corners, and what changed against both of them is the mover. Good enough to drop most
-  features on a walking person; no head/foot pixels (the scale then needs ``--scale-distance``).
+  tracked corners, and what changed against both of them is the mover. Measured on a walking
+  actor at 480x270, 60 fps (gap 8, threshold 10 grey levels): 40 % of the true silhouette found
+  (59 % after the dilation), 1.3 % of the background marked -- it drops part of the person's
+  features, the robust fitting the rest. No head/foot pixels (the scale then needs
+  ``--scale-distance``).
 
 ``auto`` takes the segmenter when MediaPipe imports, else motion. Masks are dilated by
 ``dilate`` (fraction of the image height) so that features straddling the silhouette go too.
@@ -118,7 +121,7 @@ class _Segmenter:
         self._pose.close()
 
 
-def motion_mask(video: VideoFrames, i: int, gap: int = 3, threshold: float = 18.0) -> np.ndarray:
+def motion_mask(video: VideoFrames, i: int, gap: int = 8, threshold: float = 10.0) -> np.ndarray:
     """Moving pixels of sampled frame ``i``: (h, w) bool (three-frame difference, see the module)."""
     g = video.grey
     n = len(g)

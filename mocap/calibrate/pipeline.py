@@ -16,7 +16,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from mocap.cameras import Camera, CameraSet, write_cameras_json
 from mocap.errors import CalibrationError, InputError
@@ -184,7 +183,7 @@ def calibrate_take(take: str | Path, out: str | Path | None = None, options: Cal
     timings["total"] = time.perf_counter() - t0
 
     report = {
-        "method": "structure from motion (pycolmap incremental mapping) over sampled frames of all videos; "
+        "method": f"structure from motion (pycolmap {opts.sfm.mapper} mapping) over sampled frames of all videos; "
                   "other frames registered by Lucas-Kanade tracking + PnP, else interpolated",
         "frame_status": "per camera, one of sfm (a sampled frame registered by SfM), pnp (tracked and solved), "
                         "interpolated (slerp/linear between neighbours)",

@@ -21,7 +21,6 @@ Pixel conventions: COLMAP puts the pixel centre at +0.5; everything handed out h
 from __future__ import annotations
 
 import contextlib
-import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
