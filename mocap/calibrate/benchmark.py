@@ -159,6 +159,16 @@ def _true_height(take: Path) -> float | None:
     return float(np.median(v[..., 2].max(1) - v[..., 2].min(1)))
 
 
+def _synth_config(take: Path) -> dict | None:
+    """The ``mocap synth`` settings of a synthetic take (its synth.json), for the record."""
+    meta = take / "synth.json"
+    if not meta.is_file():
+        return None
+    cfg = json.loads(meta.read_text()).get("config", {})
+    keys = ("motion", "cameras", "frames", "seed", "width", "height", "fps", "separation", "distance", "light", "shadows")
+    return {k: cfg[k] for k in keys if k in cfg}
+
+
 def benchmark(takes: list[str | Path], out: str | Path | None = "benchmarks/results/calibrate.json",
               work: str | Path | None = None, progress: bool = True, **calibrate_options) -> dict:
     """Calibrate copies of synthetic ``takes`` (their cameras.json is the truth) and measure.
@@ -188,7 +198,7 @@ def benchmark(takes: list[str | Path], out: str | Path | None = "benchmarks/resu
                        sampled_frames=report["images"], registered_sampled=report["registered_sampled"],
                        registration={n: c["registration"] for n, c in report["cameras"].items()},
                        reprojection_error_px=report["reprojection_error_px"],
-                       video_size=[truth[0].width, truth[0].height])
+                       video_size=[truth[0].width, truth[0].height], synth=_synth_config(take))
             results[take.name] = fig
     finally:
         if not work:
