@@ -52,6 +52,12 @@ class CalibrateOptions:
     DEFAULT_ACTOR_HEIGHT = 1.70
 
 
+def _segmenter_used(mask: str) -> bool:
+    from .masks import mediapipe_available
+
+    return mask == "auto" and mediapipe_available()
+
+
 def calibrate_take(take: str | Path, out: str | Path | None = None, options: CalibrateOptions | None = None
                    ) -> tuple[CameraSet, dict]:
     """Calibrate the moving cameras of ``take`` and write ``out`` (default ``TAKE/cameras.json``).
@@ -83,6 +89,9 @@ def calibrate_take(take: str | Path, out: str | Path | None = None, options: Cal
             if name not in videos_paths:
                 raise InputError(f"--scale-distance: no camera '{name}' (cameras: {', '.join(videos_paths)})")
 
+    if scale_spec is None and (opts.mask == "none" or (opts.mask in ("auto", "motion") and not _segmenter_used(opts.mask))):
+        raise InputError("the metric scale needs the actor's head and feet from the segmenter (--mask segmenter, "
+                         "mediapipe) or a known distance: give --scale-distance NAME:FRAME,NAME:FRAME=METRES")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     videos = [read_video(n, p, opts.width, opts.every, opts.max_frames, progress=opts.progress)
