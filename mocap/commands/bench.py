@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "render": "renderers.benchmark",
     "energy": "mocap.energy.benchmark",
     "track": "mocap.track.benchmark",
+    "calibrate": "mocap.calibrate.benchmark",
 }
 
 
