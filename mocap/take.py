@@ -26,6 +26,18 @@ from mocap.errors import InputError
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm")
 
+
+def take_videos(take: str | Path) -> dict[str, Path]:
+    """{NAME: path} of ``TAKE/videos/NAME.ext``, sorted by name (InputError when there is none)."""
+    take = Path(take)
+    if not take.is_dir():
+        raise InputError(f"take folder not found: {take}")
+    vdir = take / "videos"
+    videos = sorted(p for p in vdir.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) if vdir.is_dir() else []
+    if not videos:
+        raise InputError(f"no videos in {vdir}")
+    return {p.stem: p for p in videos}
+
 #: Frame intervals further than this fraction of the median interval from it make a video
 #: variable-rate: a dropped or held frame (a phone recording VFR in low light gives 2x steps)
 #: breaks ``video_frame = t + offset``; timestamp jitter of a constant-rate phone video (about
@@ -292,13 +304,7 @@ class Take:
         if not (isinstance(scale, (int, float)) and 0 < scale <= 1):
             raise InputError(f"scale must be in (0, 1], got {scale!r}")
         path = Path(path)
-        if not path.is_dir():
-            raise InputError(f"take folder not found: {path}")
-        vdir = path / "videos"
-        videos = sorted(p for p in vdir.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) if vdir.is_dir() else []
-        if not videos:
-            raise InputError(f"no videos in {vdir}")
-        by_name = {p.stem: p for p in videos}
+        by_name = take_videos(path)
         names = list(by_name)
         if cameras:
             missing = [c for c in cameras if c not in by_name]

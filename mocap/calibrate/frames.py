@@ -21,8 +21,8 @@ import numpy as np
 from tqdm import tqdm
 
 from mocap.errors import InputError
+from mocap.take import take_videos as find_videos
 
-VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm")
 
 __all__ = ["VideoFrames", "find_videos", "read_video", "sample_indices"]
 
@@ -56,17 +56,6 @@ class VideoFrames:
     def work_size(self) -> tuple[int, int]:
         """(w, h) of the working images."""
         return int(self.grey.shape[2]), int(self.grey.shape[1])
-
-
-def find_videos(take: Path) -> dict[str, Path]:
-    """{camera name: video path} of ``TAKE/videos/*`` (InputError when there is none)."""
-    vdir = Path(take) / "videos"
-    if not Path(take).is_dir():
-        raise InputError(f"take folder not found: {take}")
-    videos = sorted(p for p in vdir.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) if vdir.is_dir() else []
-    if not videos:
-        raise InputError(f"no videos in {vdir}")
-    return {p.stem: p for p in videos}
 
 
 def sample_indices(n: int, every: int | None, max_frames: int, excluded: set[int] = frozenset()) -> list[int]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from mocap.errors import InputError
 from mocap.sync.flash import Flash, brightness, detect_flash
-from mocap.take import VIDEO_SUFFIXES, check_common_rate, probe_video
+from mocap.take import check_common_rate, probe_video
 
 #: Timeline frame 0 is this many frames after the flash onset (as ``mocap synth`` makes takes).
 DEFAULT_LEAD = 8
@@ -42,17 +42,6 @@ class SyncResult:
                                 "snr": round(f.snr, 1), "runner_up_snr": round(f.runner_up, 1),
                                 "confidence": round(f.confidence, 4)} for n, f in self.flashes.items()}
         return out
-
-
-def take_videos(take: str | Path) -> dict[str, Path]:
-    """{NAME: path} of ``TAKE/videos/NAME.ext``, sorted by name (InputError when none)."""
-    vdir = Path(take) / "videos"
-    if not Path(take).is_dir():
-        raise InputError(f"take folder not found: {take}")
-    videos = sorted(p for p in vdir.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) if vdir.is_dir() else []
-    if not videos:
-        raise InputError(f"no videos in {vdir}")
-    return {p.stem: p for p in videos}
 
 
 def parse_offsets(text: str, names: list[str]) -> dict[str, int]:
