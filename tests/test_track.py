@@ -148,3 +148,29 @@ def test_soft_model_view_term_in_refinement(tiny_take, tmp_path, monkeypatch):
               overrides=["refine_soft_model_view=0.5", "refine.extra_hessian=false", "refine.outer_iterations=2"])
     assert any(calls)  # evaluated with gradients (and without, in the step control)
     assert evaluate(out, tiny_take, plot=False)["marker_error_cm"]["max"] < 8.0
+
+
+def test_cli_scale_reads_downscaled(tiny_take, tmp_path, monkeypatch):
+    """--scale 0.5 opens the take at half size (intrinsics halved) and tracks it; a bad scale
+    is one line."""
+    from mocap.cli import main
+    from mocap.take import Take
+
+    sizes = []
+    real_open = Take.open
+
+    def spy(*a, **k):
+        t = real_open(*a, **k)
+        sizes.append((t.cameras[0].width, t.cameras[0].height, float(t.cameras[0].K[0][0])))
+        return t
+
+    monkeypatch.setattr(Take, "open", staticmethod(spy))
+    full = real_open(tiny_take, init="gt")
+    out = tmp_path / "half"
+    assert main(["track", str(tiny_take), "--out", str(out), "--init", "gt", "--frames", "0:2", "--scale", "0.5",
+                 "--no-overlays", "--set", "sampler.isa.iterations=3", "--set", "window.stride=1"]) == 0
+    w, h, fx = sizes[0]
+    assert (w, h) == (full.cameras[0].width // 2, full.cameras[0].height // 2)
+    assert fx == pytest.approx(float(full.cameras[0].K[0][0]) / 2, rel=0.02)
+    assert np.load(out / "motion.npz")["pose"].shape == (2, 39)
+    assert main(["track", str(tiny_take), "--out", str(tmp_path / "bad"), "--init", "gt", "--scale", "2"]) == 2

@@ -19,6 +19,8 @@ def add_arguments(p) -> None:
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default=None, help="overrides the config's device")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--no-overlays", action="store_true", help="skip the overlay videos")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="read the videos downscaled by this factor (0.5: 1920x1080 -> 960x540, the paper's size)")
 
 
 def run(args) -> int:
@@ -32,7 +34,7 @@ def run(args) -> int:
         take=args.take, out=args.out,
         cameras=args.cameras.split(",") if args.cameras else None,
         frames=parse_frames(args.frames), init=args.init, shape=args.shape,
-        resume=args.resume, overlays=not args.no_overlays,
+        resume=args.resume, overlays=not args.no_overlays, scale=args.scale,
     )
     summary = track(req, cfg)
     print(f"tracked {summary['frames']} frames, {summary['seconds_per_frame']:.2f} s/frame, "

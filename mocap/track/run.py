@@ -37,6 +37,7 @@ class TrackRequest:
     resume: bool = False
     overlays: bool = True
     progress: bool = True
+    scale: float = 1.0  # read the videos downscaled by this factor (intrinsics follow)
 
 
 def parse_frames(text: str | None) -> tuple[int, int | None]:
@@ -81,7 +82,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
     from mocap.results import Checkpoint, write_motion_bvh, write_motion_npz, write_take_overlays, write_timing
 
     device = resolve_device(cfg.device)
-    take = Take.open(req.take, cameras=req.cameras, init=req.init)
+    take = Take.open(req.take, cameras=req.cameras, init=req.init, scale=req.scale)
     if take.init is None:
         raise InputError(f"{req.take} has no init.json (run `mocap init`, or --init gt on a synthetic take)")
     shape = take.init.get("shape", {}).get("phenotype", {}) if req.shape == "init" else {}
