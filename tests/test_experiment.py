@@ -256,6 +256,10 @@ def test_cli_runs_and_reports(tmp_path, tiny_take, capsys):
     assert "frames 1:2" in capsys.readouterr().out
     assert main(["experiment", str(p), "--dry-run", "--frames", "x"]) == 2
     assert "frames" in capsys.readouterr().err
+    assert main(["experiment", str(p), "--dry-run", "--variants", "b"]) == 0
+    assert "1 takes x 1 variants = 1 runs" in capsys.readouterr().out
+    assert main(["experiment", str(p), "--dry-run", "--variants", "a,c"]) == 2
+    assert "no variant 'c'" in capsys.readouterr().err
     shipped = ROOT / "experiments" / "ablations" / "isa.yaml"
     assert main(["experiment", str(shipped), "--dry-run", "--tier", "small", "--takes", "nosuch"]) == 2
     assert "'nosuch' is not in tier 'small'" in capsys.readouterr().err
@@ -264,7 +268,8 @@ def test_cli_runs_and_reports(tmp_path, tiny_take, capsys):
 # ----------------------------------------------------------------------------- shipped files
 
 
-SHIPPED = sorted((ROOT / "experiments" / "ablations").glob("*.yaml")) + [ROOT / "experiments" / "comparison.yaml"]
+SHIPPED = sorted((ROOT / "experiments" / "ablations").glob("*.yaml")) + [
+    ROOT / "experiments" / "comparison.yaml", ROOT / "experiments" / "tracker_dev.yaml"]
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)

@@ -119,11 +119,18 @@ refine:  # gradient refinement, eqs. (8)-(10); AR(3) damped (constant-accelerati
 use_refine: true  # [paper] run the gradient refinement after sampling
 refine_soft_model_view: 0.0  # [chosen] weight of the differentiable soft-coverage model-view term (eq. 6) added to the refinement, so refinement and sampling optimize the same thing (0 = off, the paper)
 refine_soft_sigma: 1.0  # [chosen] edge width of that term's soft coverage (pixels of the window grid)
+keypoints:  # 2D body keypoints beside E_opt
+  weight: 0.15  # [chosen] weight of the keypoint reprojection term (mocap.energy.keypoints) added to E_opt in sampling and refinement; needs the keypoints extra (0 = off, the paper's purely generative energy). Walk, dev tier, frames 0:40: 0 -> 8.37 cm mean marker error, 16 frames lost; 0.05 -> 4.55 cm, 3 lost; 0.15 -> 4.10 cm, 0 lost
+  sigma: 0.02  # [chosen] residual scale as a fraction of the image height (5.4 px at 270 rows)
+  min_confidence: 0.3  # [chosen] detections below this visibility are not used
+  model_complexity: 1  # [chosen] BlazePose model: 0 lite, 1 full, 2 heavy
 loss:  # tracking-loss detection
   enabled: true  # [chosen] judge each frame and re-initialize lost ones
   reference: anchored  # [chosen] energy level a frame is judged against: 'anchored' = the median of the first `history` tracked frames, kept (slow drift raises E_opt with the error: a running median follows it and never fires); 'running' = the median of the last `history` frames
   energy_ratio: 1.2  # [chosen] lost when E_opt exceeds the reference level by this factor
   history: 10  # [chosen] frames in the reference median
   reinit_spread: 2.5  # [chosen] spread multiplier of the re-initialization's wider sampling
+  keypoints: auto  # [chosen] re-initialization also samples around the pose fitted to body keypoints (MediaPipe in every view, triangulation, IK); kept only where E_opt is lower. 'auto' = when the keypoints extra is installed, 'always' = an error without it, 'never' = wide sampling only
+  wide_with_keypoints: false  # [chosen] also run the wide sampling when a keypoint proposal exists (walk, dev tier: it was kept in none of 44 lost frames, and costs one more ISA run per lost frame)
 prediction: ar  # [chosen] starting pose: AR(3) extrapolation of the last poses, or the previous pose
 checkpoint_every: 5  # [chosen] frames between checkpoints

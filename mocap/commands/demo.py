@@ -47,6 +47,16 @@ def run(args) -> int:
     overrides = [] if args.paper else list(DEMO_OVERRIDES)
     overrides.append(f"seed={args.seed}")
     label = "paper settings" if args.paper else "reduced config: " + ", ".join(DEMO_OVERRIDES)
+    if args.paper:
+        from mocap.track.config import PAPER_OVERRIDES
+
+        overrides = list(PAPER_OVERRIDES) + overrides
+    else:
+        from mocap.track.keypoints import keypoints_available
+
+        if not keypoints_available():  # the plain install has no MediaPipe: the generative energy alone
+            overrides.append("keypoints.weight=0")
+            label += ", keypoints.weight=0 (MediaPipe not installed)"
     print(f"[2/3] tracking with true cameras and true frame-0 pose and shape ({label})")
     cfg = load_config(TrackConfig, None, overrides)
     summary = track(TrackRequest(take=take, out=result, init="gt", resume=args.resume), cfg)

@@ -17,6 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tier", default=None, help="replace the file's suite tier (small, dev, full)")
     p.add_argument("--takes", default=None, help="comma-separated suite takes to use instead of the file's")
     p.add_argument("--frames", default=None, help="timeline frames A:B instead of the file's (quick checks)")
+    p.add_argument("--variants", default=None, help="comma-separated variants of the file to run (default: all)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key of every variant of our tracker, e.g. sampler.isa.iterations=10")
     p.add_argument("--dry-run", action="store_true", help="check the file and list the grid; run nothing")
@@ -36,6 +37,13 @@ def run(args) -> int:
     spec, here = load_experiment(args.file, tier=args.tier)
     if args.takes is not None:
         spec.takes.names = [t for t in args.takes.split(",") if t]
+    if args.variants is not None:
+        names = [v for v in args.variants.split(",") if v]
+        unknown = [v for v in names if v not in spec.variants]
+        if unknown or not names:
+            raise InputError(f"--variants: no variant '{unknown[0] if unknown else ''}' in {args.file} "
+                             f"(it has {', '.join(spec.variants)})")
+        spec.variants = {k: v for k, v in spec.variants.items() if k in names}
     if args.frames is not None:
         from mocap.experiment.schema import frame_range
 

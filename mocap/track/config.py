@@ -48,6 +48,29 @@ class SamplerConfig:
 
 
 @dataclass
+class KeypointTermConfig:
+    """2D body keypoints (MediaPipe BlazePose) as a term beside E_opt (ours, not the paper's)."""
+
+    weight: float = param(
+        0.15, "weight of the keypoint reprojection term (mocap.energy.keypoints) added to E_opt in sampling "
+        "and refinement; needs the keypoints extra (0 = off, the paper's purely generative energy). Walk, "
+        "dev tier, frames 0:40: 0 -> 8.37 cm mean marker error, 16 frames lost; 0.05 -> 4.55 cm, 3 lost; "
+        "0.15 -> 4.10 cm, 0 lost", "chosen"
+    )
+    sigma: float = param(0.02, "residual scale as a fraction of the image height (5.4 px at 270 rows)", "chosen")
+    min_confidence: float = param(0.3, "detections below this visibility are not used", "chosen")
+    model_complexity: int = param(1, "BlazePose model: 0 lite, 1 full, 2 heavy", "chosen")
+
+    def validate(self) -> None:
+        from mocap.errors import ConfigError
+
+        if self.weight < 0 or not self.sigma > 0:
+            raise ConfigError(f"keypoints.weight must be >= 0 and keypoints.sigma > 0, got {self.weight}, {self.sigma}")
+        if self.model_complexity not in (0, 1, 2):
+            raise ConfigError(f"keypoints.model_complexity must be 0, 1 or 2, got {self.model_complexity}")
+
+
+@dataclass
 class LossConfig:
     """Detection of tracking loss and re-initialization."""
 
@@ -62,6 +85,17 @@ class LossConfig:
     energy_ratio: float = param(1.2, "lost when E_opt exceeds the reference level by this factor", "chosen")
     history: int = param(10, "frames in the reference median", "chosen")
     reinit_spread: float = param(2.5, "spread multiplier of the re-initialization's wider sampling", "chosen")
+    keypoints: Literal["auto", "always", "never"] = param(
+        "auto",
+        "re-initialization also samples around the pose fitted to body keypoints (MediaPipe in every view, "
+        "triangulation, IK); kept only where E_opt is lower. 'auto' = when the keypoints extra is installed, "
+        "'always' = an error without it, 'never' = wide sampling only",
+        "chosen",
+    )
+    wide_with_keypoints: bool = param(
+        False, "also run the wide sampling when a keypoint proposal exists (walk, dev tier: it was kept in "
+        "none of 44 lost frames, and costs one more ISA run per lost frame)", "chosen"
+    )
 
     def validate(self) -> None:
         from mocap.errors import ConfigError
@@ -72,6 +106,8 @@ class LossConfig:
             raise ConfigError(f"loss.history must be >= 1, got {self.history}")
         if self.reference not in ("anchored", "running"):
             raise ConfigError(f"loss.reference must be 'anchored' or 'running', got '{self.reference}'")
+        if self.keypoints not in ("auto", "always", "never"):
+            raise ConfigError(f"loss.keypoints must be 'auto', 'always' or 'never', got '{self.keypoints}'")
 
 
 #: The paper's own choices where our defaults differ (``experiments/configs/paper.yaml``).
@@ -81,8 +117,12 @@ class LossConfig:
 #: weighted mean; a weak Gaussian prior toward the prediction keeps DoFs the images barely
 #: constrain from random-walking; and the view-view term is off, because on our steady-light
 #: synthetic takes it ranked wrong poses below the true one (it rewards poses whose pixels are
-#: mutually visible in both cameras) and doubled the joint error over 4 frames.
+#: mutually visible in both cameras) and doubled the joint error over 4 frames. Past the paper, a
+#: 2D keypoint term (MediaPipe) sits beside E_opt and proposes poses for lost frames: E_opt alone
+#: let a hidden arm drift (see KeypointTermConfig.weight).
 PAPER_OVERRIDES: tuple[str, ...] = (
+    "keypoints.weight=0.0",
+    "loss.keypoints=never",
     "background.distance_scale=1.0",
     "foreground.distance_scale=1.0",
     "sampler.isa.estimate=weighted_mean",
@@ -124,6 +164,7 @@ class TrackConfig:
         "so refinement and sampling optimize the same thing (0 = off, the paper)", "chosen"
     )
     refine_soft_sigma: float = param(1.0, "edge width of that term's soft coverage (pixels of the window grid)", "chosen")
+    keypoints: KeypointTermConfig = param(KeypointTermConfig(), "2D body keypoints beside E_opt")
     loss: LossConfig = param(LossConfig(), "tracking-loss detection")
     prediction: Literal["ar", "previous"] = param(
         "ar", "starting pose: AR(3) extrapolation of the last poses, or the previous pose", "chosen"

@@ -132,7 +132,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
             results.append({
                 "t": t, "pose": fr.pose.tolist(), "uncertainty": fr.uncertainty.tolist(),
                 "energy": fr.energy, "lost": fr.lost, "recovered": fr.recovered, "seconds": fr.seconds,
-                "confidence": fr.confidence,
+                "confidence": fr.confidence, "reinit": fr.reinit,
             })
             bar.update(1)
             bar.set_postfix(E=f"{fr.energy:.3f}", spf=f"{fr.seconds.get('total', 0):.1f}s")
@@ -140,6 +140,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
                 ckpt.save({"frames": results, "rng": generator.get_state(), "energies": tracker._energy_history})
     finally:
         bar.close()
+        tracker.close()
         if results:
             ckpt.save({"frames": results, "rng": generator.get_state(), "energies": tracker._energy_history})
 
@@ -161,6 +162,8 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
     recovered = [r["t"] for r in results if r["recovered"]]
     (req.out / "frames.json").write_text(json.dumps({
         "frame_index": [r["t"] for r in results], "lost": lost, "recovered": recovered,
+        # lost frames: the candidate kept ("tracked", "wide" sampling or "keypoints")
+        "reinit": {str(r["t"]): r.get("reinit", "") for r in results if r["lost"]},
         "energy": [r["energy"] for r in results], "confidence": [r.get("confidence", 1.0) for r in results],
     }))
     if req.overlays:

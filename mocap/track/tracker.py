@@ -20,6 +20,8 @@ from mocap.body import BodyModel
 from mocap.body.partition import resolve_partition
 from mocap.cameras import project
 from mocap.energy import PoseEnergy, build_observation, soft_model_view_from_verts
+from mocap.energy.keypoints import keypoint_term
+from mocap.init.ik import model_keypoints
 from mocap.optimize import hierarchical_isa, initial_spreads, refine_pose
 from mocap.optimize.regularizer import ar_prediction
 from mocap.take import Take
@@ -41,6 +43,7 @@ class FrameResult:
     recovered: bool
     seconds: dict[str, float] = field(default_factory=dict)
     confidence: float = 1.0  # reference energy level / this frame's energy, at most 1
+    reinit: str = ""  # lost frames: which candidate was kept ("tracked", "wide", "keypoints")
 
 
 class Tracker:
@@ -56,6 +59,37 @@ class Tracker:
         self.spreads = initial_spreads(cfg.sampler.isa, model.dtype)
         self._prev_gray: dict[str, np.ndarray] = {}
         self._energy_history: list[float] = []
+        self.keypoints = self._make_keypoints()
+        self.proposer = None
+        if self.keypoints is not None and self.cfg.loss.enabled and self.cfg.loss.keypoints != "never":
+            from mocap.track.keypoints import KeypointProposer
+
+            self.proposer = KeypointProposer(self.keypoints, self.model)
+
+    def _make_keypoints(self):
+        """The per-frame keypoint detections, when the keypoint term or the re-initialization uses
+        them (None: neither does, or re-initialization 'auto' without MediaPipe)."""
+        from mocap.errors import InputError
+        from mocap.init.config import KeypointConfig
+        from mocap.init.keypoints import INSTALL_HINT
+        from mocap.track.keypoints import FrameKeypoints, keypoints_available
+
+        kc = self.cfg.keypoints
+        term = kc.weight > 0
+        mode = self.cfg.loss.keypoints if self.cfg.loss.enabled else "never"
+        if not term and mode == "never":
+            return None
+        if not keypoints_available():
+            if term or mode == "always":
+                what, off = ("keypoints.weight > 0", "keypoints.weight=0") if term else ("loss.keypoints=always", "loss.keypoints=auto")
+                raise InputError(f"{what} needs MediaPipe: {INSTALL_HINT}, or set {off}")
+            return None
+        return FrameKeypoints(self.take, KeypointConfig(kc.model_complexity, kc.min_confidence))
+
+    def close(self) -> None:
+        """Release the keypoint detector."""
+        if self.keypoints is not None:
+            self.keypoints.close()
 
     # ------------------------------------------------------------------ per-frame inputs
     def _gray(self, name: str, t: int) -> np.ndarray:
@@ -119,14 +153,29 @@ class Tracker:
 
         prior_w = self.cfg.sampler.prior_weight
         spreads = self.spreads
+        kp_w = self.cfg.keypoints.weight
+        kp_obs = None
+        if kp_w > 0:
+            kp_obs = self.keypoints.observation(t, self.cfg.keypoints.sigma * self.take.cameras[0].height)
+        secs["keypoints"] = time.perf_counter() - t0 - secs["observation"]
 
-        def energy_of(poses: torch.Tensor) -> torch.Tensor:
-            if part is not None:
-                part.set_batch(poses)
-            e = energy(self.model.vertices(poses)).total
-            if prior_w > 0:  # keeps DoFs the images barely constrain from random-walking
-                e = e + prior_w * (((poses - start) / spreads) ** 2).mean(-1)
-            return e
+        def kp_energy(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
+            return kp_w * keypoint_term(model_keypoints(self.model, poses), kp_obs)
+
+        def energy_around(centre: torch.Tensor):
+            def energy_of(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
+                if part is not None:
+                    part.set_batch(poses)
+                e = energy(self.model.vertices(poses)).total
+                if kp_obs is not None:
+                    e = e + kp_energy(poses).to(e.dtype)
+                if prior_w > 0:  # keeps DoFs the images barely constrain from random-walking
+                    e = e + prior_w * (((poses - centre) / spreads) ** 2).mean(-1)
+                return e
+
+            return energy_of
+
+        energy_of = energy_around(start)
 
         pose, spread = start, torch.zeros(39, dtype=start.dtype)
         t1 = time.perf_counter()
@@ -137,11 +186,16 @@ class Tracker:
         if self.cfg.use_refine:
             extra = None
             w_soft = self.cfg.refine_soft_model_view
-            if w_soft > 0:
+            if w_soft > 0 or kp_obs is not None:
                 faces, sigma = self.model.faces, self.cfg.refine_soft_sigma
 
-                def extra(p: torch.Tensor) -> torch.Tensor:  # (1, 39) -> (): mean over cameras
-                    return w_soft * soft_model_view_from_verts(self.model.vertices(p), faces, obs, sigma).mean()
+                def extra(p: torch.Tensor) -> torch.Tensor:  # (1, 39) -> (): soft eq. (6) and/or E_kp
+                    e = p.new_zeros(())
+                    if w_soft > 0:  # mean over cameras
+                        e = e + w_soft * soft_model_view_from_verts(self.model.vertices(p), faces, obs, sigma).mean()
+                    if kp_obs is not None:
+                        e = e + kp_energy(p).sum()
+                    return e
 
             res = refine_pose(self.model, pose, cams, imgs, history, self.cfg.refine, extra_energy=extra)
             refined = res.pose
@@ -152,15 +206,27 @@ class Tracker:
         secs["refinement"] = time.perf_counter() - t2
         e = float(energy_of(pose[None])[0])
         lost = recovered = False
+        kept = ""
         level = self.energy_level()
         if self.cfg.loss.enabled and self.cfg.sampler.enabled and level is not None:
             if e > self.cfg.loss.energy_ratio * level:
                 lost = True
                 t3 = time.perf_counter()
-                cand, cspread, _ = self._sample(energy_of, history[-1], self.cfg.loss.reinit_spread)
-                ec = float(energy_of(cand[None])[0])
-                if ec < e:
-                    pose, spread, e = cand, cspread, ec
+                # candidates, each scored by E_opt plus the prior around its own proposal
+                best = ("tracked", pose, spread, e)
+                proposal = self.proposer.propose(t, pose) if self.proposer is not None else None
+                if proposal is not None:
+                    around = energy_around(proposal)
+                    cand, cspread, _ = self._sample(around, proposal, 1.0)
+                    ec = float(around(cand[None])[0])
+                    if ec < best[3]:
+                        best = ("keypoints", cand, cspread, ec)
+                if proposal is None or self.cfg.loss.wide_with_keypoints:
+                    cand, cspread, _ = self._sample(energy_of, history[-1], self.cfg.loss.reinit_spread)
+                    ec = float(energy_of(cand[None])[0])
+                    if ec < best[3]:
+                        best = ("wide", cand, cspread, ec)
+                kept, pose, spread, e = best
                 recovered = e <= self.cfg.loss.energy_ratio * level
                 secs["reinit"] = time.perf_counter() - t3
         self._energy_history.append(e)
@@ -168,7 +234,7 @@ class Tracker:
         secs["energy"] = energy.timings["energy"]
         secs["total"] = time.perf_counter() - t0
         conf = 1.0 if level is None else float(min(1.0, level / max(e, 1e-12)))
-        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf)
+        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf, kept)
 
     def energy_level(self) -> float | None:
         """The reference energy a frame is judged against (None before 3 tracked frames)."""
