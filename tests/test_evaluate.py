@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -306,3 +307,59 @@ def test_eval_cli_bad_input_exits_nonzero_with_one_line(tmp_path, capsys, broken
     code = cli_main(["eval", str(out), "--gt", str(take)])
     err = capsys.readouterr().err.strip()
     assert code != 0 and err.startswith("mocap eval: error:") and "\n" not in err
+
+
+# ----------------------------------------------------------------------------- alignment by the cameras
+def _similar_cameras(src: Path, dst: Path, Q: np.ndarray, s: float, o: np.ndarray) -> None:
+    """cameras.json of the world x_est with x_true = s Q x_est + o: R_est = R Q, t_est = (R o + t) / s."""
+    d = json.loads(src.read_text())
+    for cam in d["cameras"].values():
+        for fr in cam["frames"]:
+            R, t = np.array(fr["R"]), np.array(fr["t"])
+            fr["R"], fr["t"] = (R @ Q).tolist(), ((R @ o + t) / s).tolist()
+    dst.write_text(json.dumps(d))
+
+
+def _rotation(axis, angle):
+    import cv2
+
+    return cv2.Rodrigues(np.asarray(axis, np.float64) / np.linalg.norm(axis) * angle)[0]
+
+
+def test_camera_similarity_recovers_a_known_one(tiny_take, tmp_path):
+    from mocap.cameras import read_cameras_json
+    from mocap.evaluate.align import camera_similarity
+
+    Q, s, o = _rotation([0.3, -1.0, 0.4], 0.7), 1.37, np.array([0.5, -2.0, 0.3])
+    _similar_cameras(tiny_take / "cameras.json", tmp_path / "est.json", Q, s, o)
+    sim = camera_similarity(read_cameras_json(tmp_path / "est.json"), read_cameras_json(tiny_take / "cameras.json"))
+    np.testing.assert_allclose(sim.Q, Q, atol=1e-6)
+    assert sim.s == pytest.approx(s, rel=1e-6)
+    np.testing.assert_allclose(sim.o, o, atol=1e-6)
+    assert sim.describe()["rotation_deg"] == pytest.approx(np.degrees(0.7), abs=1e-4)
+    same = camera_similarity(read_cameras_json(tiny_take / "cameras.json"), read_cameras_json(tiny_take / "cameras.json"))
+    np.testing.assert_allclose(same.Q, np.eye(3), atol=1e-9)
+    assert same.s == pytest.approx(1.0) and np.allclose(same.o, 0, atol=1e-9)
+
+
+def test_evaluate_aligned_by_the_cameras_scores_like_the_true_world(tiny_take, tmp_path):
+    """A result expressed in another world (rotated, scaled, moved) scores as in the true world
+    once carried back by the cameras' similarity; unaligned it is far off."""
+    import shutil
+
+    out, take = _make_pair(tmp_path)
+    shutil.copy(tiny_take / "cameras.json", take / "cameras.json")
+    plain = evaluate(out, take, plot=False)
+    Q, s, o = _rotation([1.0, 0.2, 0.0], 0.4), 0.8, np.array([1.0, 0.5, -0.2])
+    _similar_cameras(take / "cameras.json", tmp_path / "est.json", Q, s, o)
+    data = dict(np.load(out / "motion.npz", allow_pickle=False))
+    for k in ("vertices", "keypoints_coco17", "joints"):
+        data[k] = (((data[k].astype(np.float64) - o) @ Q) / s).astype(np.float32)  # x_est = Q^T (x - o) / s
+    moved = tmp_path / "moved"
+    save_npz_atomic(moved / "motion.npz", data)
+    far = evaluate(moved, take, plot=False)
+    aligned = evaluate(moved, take, plot=False, align_cameras=tmp_path / "est.json")
+    assert far["marker_error_cm"]["mean"] > 20
+    assert aligned["marker_error_cm"]["mean"] == pytest.approx(plain["marker_error_cm"]["mean"], abs=0.1)
+    assert aligned["mpjpe_cm"]["mean"] == pytest.approx(plain["mpjpe_cm"]["mean"], abs=0.1)
+    assert aligned["alignment"]["scale"] == pytest.approx(s, rel=1e-6)

@@ -287,8 +287,10 @@ def _stage_eval(step, args, take: Path, result: Path, sources: dict[str, Path]) 
     if (result / "metrics.json").is_file():
         step("eval", f"kept {result / 'metrics.json'}")
         return
-    step("eval", f"scoring against {gt / 'gt'}")
-    _call(["eval", str(result), "--gt", str(gt)], "eval")
+    # our cameras' world (SfM, or an imported calibration) is the truth's only up to a similarity:
+    # the cameras, not the body, say which (mocap.evaluate.align)
+    step("eval", f"scoring against {gt / 'gt'}, aligned by the cameras")
+    _call(["eval", str(result), "--gt", str(gt), "--align-cameras", str(take / "cameras.json")], "eval")
 
 
 # ---- helpers --------------------------------------------------------------------------------

@@ -13,6 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lost-cm", type=float, default=10.0,
                         help="a frame with a larger marker error counts as lost (default 10)")
     parser.add_argument("--no-plot", action="store_true", help="do not write marker_error.png")
+    parser.add_argument("--align-cameras", metavar="CAMERAS_JSON", default=None,
+                        help="the result was tracked with these (estimated) cameras: carry it into the "
+                        "truth's world by their similarity to the take's true cameras first")
 
 
 def format_summary(m: dict) -> str:
@@ -38,7 +41,11 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.lost_cm > 0:
         raise InputError(f"--lost-cm must be positive, got {args.lost_cm}")
-    metrics = evaluate(args.out, args.gt, lost_cm=args.lost_cm, plot=not args.no_plot)
+    metrics = evaluate(args.out, args.gt, lost_cm=args.lost_cm, plot=not args.no_plot, align_cameras=args.align_cameras)
     print(format_summary(metrics))
+    if "alignment" in metrics:
+        a = metrics["alignment"]
+        print(f"aligned by the cameras: scale {a['scale']:.4f}, rotation {a['rotation_deg']:.2f} deg, "
+              f"{a['camera_frames']} camera frames")
     print(f"wrote {Path(args.out) / 'metrics.json'}")
     return 0

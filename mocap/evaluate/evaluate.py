@@ -88,7 +88,8 @@ def _gt_frames(gt: Motion, markers_fidx: np.ndarray | None, n_markers: int) -> t
 
 
 def evaluate(
-    result_dir: str | os.PathLike, take_dir: str | os.PathLike, lost_cm: float = LOST_CM, plot: bool = True
+    result_dir: str | os.PathLike, take_dir: str | os.PathLike, lost_cm: float = LOST_CM, plot: bool = True,
+    align_cameras: str | os.PathLike | None = None,
 ) -> dict:
     """Score a result against a take's ground truth and write OUT/metrics.json (+ the plot).
 
@@ -99,6 +100,11 @@ def evaluate(
     subtracted), "joint_mpjpe_cm": {..., "joints": names} (joints named alike in both, if the
     ground truth has joints), "lost_threshold_cm", "lost_frames": n, "lost_fraction",
     "lost_frame_list": [timeline frames], "result", "gt"}``.
+
+    ``align_cameras``: the cameras.json the result was tracked with, when its world is not the
+    truth's (a run from raw videos): the result is carried into the true world by the similarity
+    of those cameras to the take's true ones (:mod:`mocap.evaluate.align`, never fitted to the
+    body), reported as ``"alignment"``.
     """
     out, take = Path(result_dir), Path(take_dir)
     if not out.is_dir():
@@ -112,6 +118,19 @@ def evaluate(
     if T == 0:
         raise InputError(f"{out / 'motion.npz'}: the result has no frames")
     gt_fidx, marker_fidx = _gt_frames(gt, m_fidx, pos.shape[0])
+    alignment = None
+    if align_cameras is not None:
+        from mocap.cameras import read_cameras_json
+        from mocap.evaluate.align import camera_similarity
+
+        if not (take / "cameras.json").is_file():
+            raise InputError(f"{take}: no cameras.json to align {align_cameras} to")
+        sim = camera_similarity(read_cameras_json(align_cameras), read_cameras_json(take / "cameras.json"))
+        res.vertices = sim.apply(res.vertices).astype(np.float32)
+        res.keypoints_coco17 = sim.apply(res.keypoints_coco17).astype(np.float32)
+        if res.joints is not None:
+            res.joints = sim.apply(res.joints).astype(np.float32)
+        alignment = {"cameras": str(align_cameras), **sim.describe()}
 
     order = np.argsort(res.frame_index, kind="stable")  # score in time order
     frames = res.frame_index[order]
@@ -140,6 +159,8 @@ def evaluate(
         "result": str(out),
         "gt": str(take),
     }
+    if alignment is not None:
+        metrics["alignment"] = alignment
     if gt.joints is not None and gt.joint_names is not None and res.joints is not None and res.joint_names is not None:
         jcm = mpjpe(gt.joints[gt_rows], res.joints[order], gt.joint_names, res.joint_names)
         common = [n for n in gt.joint_names if n in set(res.joint_names)]
