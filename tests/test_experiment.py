@@ -195,6 +195,26 @@ def test_cli_run_of_a_finished_grid_only_reports(first_run, capsys):
     assert "2 runs: 0 ran, 2 cached, 0 failed" in out and "| refine_only |" in out
 
 
+def test_report_only_shows_runs_of_another_code_version(first_run, monkeypatch, capsys):
+    """After an edit of the sources every key changes; --report-only still tables the finished runs
+    whose settings match (and says so), and runs nothing."""
+    import mocap.experiment.methods as methods
+    from mocap.cli import main
+    from mocap.track.tracker import Tracker
+
+    folder, p, _ = first_run
+    monkeypatch.setattr(methods, "_CODE_HASHES", {})
+    monkeypatch.setattr(methods, "code_version", lambda method, mode="source": "0123456789abcdef")
+    monkeypatch.setattr("mocap.experiment.runner.code_version", methods.code_version)
+    monkeypatch.setattr(Tracker, "track_frame", lambda *a, **k: pytest.fail("report-only must not track"))
+    assert main(["experiment", str(p), "--out", str(folder / "out"), "--report-only"]) == 0
+    assert "2 of 2 runs finished" in capsys.readouterr().out
+    md = (folder / "out" / "table.md").read_text()
+    assert "2 of 2 runs made by another code version" in md
+    with open(folder / "out" / "table.csv") as f:
+        assert [r["status"] for r in csv.DictReader(f)] == ["done", "done"]
+
+
 def test_a_failing_run_is_reported_and_not_cached(tiny_take, tmp_path, capsys):
     from mocap.cli import main
 

@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key of every variant of our tracker, e.g. sampler.isa.iterations=10")
     p.add_argument("--dry-run", action="store_true", help="check the file and list the grid; run nothing")
+    p.add_argument("--report-only", action="store_true",
+                   help="write the tables and plots from the finished runs in OUT (also those of another "
+                   "code version with the same settings); run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -64,6 +67,12 @@ def run(args) -> int:
             print(f"  variant {v.label}: {v.settings}")
         return 0
     out = args.out or Path("experiment-results") / args.file.stem
+    if args.report_only:
+        from mocap.experiment.runner import report_only
+
+        res = report_only(spec, here, out, extra_set=args.set)
+        print(f"{spec.name}: {len(res.records)} of {len(res.jobs)} runs finished -> {out / 'table.md'}")
+        return 0
     res = run_experiment(spec, here, out, workers=args.workers, ray_address=args.ray, extra_set=args.set,
                          progress=not args.no_progress)
     print(f"{len(res.jobs)} runs: {len(res.ran)} ran, {len(res.cached)} cached, {len(res.failed)} failed -> {out / 'table.md'}")

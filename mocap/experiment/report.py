@@ -167,13 +167,13 @@ def plot_bars(path: Path, takes: list[str], labels: list[str], means: dict[tuple
     return _save(fig, path)
 
 
-def write_report(spec, variants, takes, jobs, records, out: Path) -> dict[str, Path]:
+def write_report(spec, variants, takes, jobs, records, out: Path, code_note: str = "") -> dict[str, Path]:
     """Write every table and plot of the records there are; returns name -> path."""
     from mocap.experiment.methods import code_version, get_method
 
     header = describe_spec(spec)
     codes = sorted({code_version(get_method(v.method), spec.code_version) for v in variants})
-    header["code"] = f"{spec.code_version} " + ",".join(codes)
+    header["code"] = f"{spec.code_version} " + ",".join(codes) + (f" ({code_note})" if code_note else "")
     header["written"] = time.strftime("%Y-%m-%d %H:%M:%S")
     table = rows(variants, takes, jobs, records)
     files: dict[str, Path] = {}

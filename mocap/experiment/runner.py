@@ -293,3 +293,58 @@ def run_experiment(spec: ExperimentSpec, here: Path | None, out: str | os.PathLi
         result.failed = [r for r in result.records if r.get("status") != "done"]
         result.files = write_report(spec, variants, takes, jobs, records, out)
     return result
+
+
+def report_only(spec: ExperimentSpec, here: Path | None, out: str | os.PathLike, extra_set: list[str] = (),
+                log=print) -> ExperimentResult:
+    """Write the tables and plots from the finished runs under ``out``, running nothing.
+
+    A run made by another code version (its key differs) still counts when its take, method,
+    config and track options are the variant's; the table's header says how many such runs it
+    shows. Finished long sweeps stay reportable after an unrelated edit of the sources.
+    """
+    from dataclasses import replace
+
+    from mocap.experiment.report import write_report
+
+    out = Path(out)
+    takes, _, _ = plan(spec, here, out, extra_set, generate=False)
+    missing = [t.name for t in takes if t.synth is not None and not (t.path / "synth.json").is_file()]
+    if missing:
+        raise InputError(f"take '{missing[0]}' was never generated: nothing of it to report")
+    takes, variants, jobs = plan(spec, here, out, extra_set, log=log)
+    found: dict[tuple, tuple[float, Path]] = {}
+    for jf in out.glob("runs/*/job.json"):
+        try:
+            j = json.loads(jf.read_text(encoding="utf-8"))
+            rec = json.loads((jf.parent / "run.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if rec.get("status") != "done":
+            continue
+        what = (j["take"], j["method"], json.dumps(j["config"], sort_keys=True, default=str),
+                json.dumps(j["track"], sort_keys=True, default=str))
+        mtime = (jf.parent / "run.json").stat().st_mtime
+        if what not in found or mtime > found[what][0]:
+            found[what] = (mtime, jf.parent)
+    records: dict[str, dict] = {}
+    shown, other = [], 0
+    for job in jobs:
+        rec = load_record(job)
+        if rec is None:
+            what = (job.take, job.method, json.dumps(job.config, sort_keys=True, default=str),
+                    json.dumps(job.track, sort_keys=True, default=str))
+            if what in found:
+                run_dir = found[what][1]
+                job = replace(job, key=run_dir.name, run_dir=str(run_dir))
+                rec = load_record(job)
+                other += rec is not None
+        if rec is not None:
+            records[job.key] = rec
+        shown.append(job)
+    result = ExperimentResult(spec, out, shown, [records[j.key] for j in shown if j.key in records])
+    result.cached = list(records)
+    result.files = write_report(spec, variants, takes, shown, records, out,
+                                code_note=f"{other} of {len(shown)} runs made by another code version" if other else "")
+    return result
+
