@@ -106,6 +106,35 @@ def test_keypoint_term_in_tracking(tiny_take, tmp_path):
     assert timing["keypoints"] > 0
     per_frame = evaluate(out, tiny_take, plot=False)["marker_error_cm"]["per_frame"]
     assert max(per_frame) < 8.0, per_frame
+    # the key frame's keypoint offsets were fitted and reported (cm, one row per COCO keypoint)
+    offsets = np.array(json.loads((out / "frames.json").read_text())["keypoint_offsets_cm"])
+    assert offsets.shape == (17, 3) and np.isfinite(offsets).all() and np.abs(offsets).max() < 30
+
+
+def test_keypoint_offsets_off(tiny_take, tmp_path):
+    from mocap.track.run import TrackRequest, track
+
+    cfg = load_config(TrackConfig, None, FAST + ["keypoints.weight=0.05", "keypoints.offsets=false", "loss.keypoints=never"])
+    out = tmp_path / "kp"
+    track(TrackRequest(take=tiny_take, out=out, init="gt", frames=(0, 2), overlays=False, progress=False), cfg)
+    assert json.loads((out / "frames.json").read_text())["keypoint_offsets_cm"] is None
+
+
+@pytest.mark.parametrize("signal", ["appearance", "total"])
+def test_loss_signal(tiny_take, tmp_path, monkeypatch, signal):
+    """Frames are judged by E_opt alone unless loss.signal=total: a keypoint term of 100 shows in
+    the judged energies only then."""
+    import mocap.track.tracker as tracker
+    from mocap.track.run import TrackRequest, track
+
+    monkeypatch.setattr(tracker, "keypoint_term", lambda kp3d, obs: torch.full(kp3d.shape[:1], 100.0, dtype=kp3d.dtype))
+    cfg = load_config(TrackConfig, None, FAST + ["keypoints.weight=1", "loss.keypoints=never", f"loss.signal={signal}"])
+    out = tmp_path / signal
+    track(TrackRequest(take=tiny_take, out=out, init="gt", frames=(0, 3), overlays=False, progress=False), cfg)
+    judged = np.array(torch.load(out / "checkpoint.pt", weights_only=True)["state"]["energies"])
+    total = np.array(json.loads((out / "frames.json").read_text())["energy"][1:])
+    assert len(judged) == 2 and (total > 100).all()
+    assert ((judged > 100) if signal == "total" else (judged < 10)).all(), judged
 
 
 def test_keypoint_term_without_mediapipe_is_one_line(tiny_take, tmp_path, monkeypatch):
@@ -124,5 +153,9 @@ def test_keypoints_mode_checked():
 
     with pytest.raises(ConfigError, match="keypoints"):
         load_config(TrackConfig, None, ["loss.keypoints=maybe"])
+    with pytest.raises(ConfigError, match="loss.signal"):
+        load_config(TrackConfig, None, ["loss.signal=energy"])
+    with pytest.raises(ConfigError, match="offset_prior"):
+        load_config(TrackConfig, None, ["keypoints.offset_prior=0"])
     with pytest.raises(ConfigError, match="keypoints.weight"):
         load_config(TrackConfig, None, ["keypoints.weight=-1"])

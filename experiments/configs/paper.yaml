@@ -121,12 +121,15 @@ refine_soft_sigma: 1.0  # [chosen] edge width of that term's soft coverage (pixe
 keypoints:  # 2D body keypoints beside E_opt
   weight: 0.0  # [chosen] weight of the keypoint reprojection term (mocap.energy.keypoints) added to E_opt in sampling and refinement; needs the keypoints extra (0 = off, the paper's purely generative energy). Walk, dev tier, frames 0:40: 0 -> 8.37 cm mean marker error, 16 frames lost; 0.05 -> 4.55 cm, 3 lost; 0.15 -> 4.10 cm, 0 lost
   sigma: 0.02  # [chosen] residual scale as a fraction of the image height (5.4 px at 270 rows)
+  offsets: true  # [chosen] fit one rest-space offset per model keypoint at the key frames (known poses) so the term pulls toward where the detector puts this actor's joints, not anny's regressor's (mocap.energy.keypoint_offsets)
+  offset_prior: 0.05  # [chosen] metres: ridge scale of those offsets (unseen components stay 0)
   min_confidence: 0.3  # [chosen] detections below this visibility are not used
   model_complexity: 1  # [chosen] BlazePose model: 0 lite, 1 full, 2 heavy
 loss:  # tracking-loss detection
   enabled: true  # [chosen] judge each frame and re-initialize lost ones
   reference: anchored  # [chosen] energy level a frame is judged against: 'anchored' = the median of the first `history` tracked frames, kept (slow drift raises E_opt with the error: a running median follows it and never fires); 'running' = the median of the last `history` frames
-  energy_ratio: 1.2  # [chosen] lost when E_opt exceeds the reference level by this factor
+  signal: appearance  # [chosen] what a frame is judged by: 'appearance' = E_opt alone (model-view, view-view), 'total' = the sampled energy with the keypoint term and the prior. Walk, dev tier, 100 frames: 'total' judged most frames after frame 20 lost, as detection noise raised the keypoint term, at a 4-6 cm joint error throughout
+  energy_ratio: 1.2  # [chosen] lost when the signal exceeds the reference level by this factor
   history: 10  # [chosen] frames in the reference median
   reinit_spread: 2.5  # [chosen] spread multiplier of the re-initialization's wider sampling
   keypoints: never  # [chosen] re-initialization also samples around the pose fitted to body keypoints (MediaPipe in every view, triangulation, IK); kept only where E_opt is lower. 'auto' = when the keypoints extra is installed, 'always' = an error without it, 'never' = wide sampling only

@@ -58,12 +58,20 @@ class KeypointTermConfig:
         "0.15 -> 4.10 cm, 0 lost", "chosen"
     )
     sigma: float = param(0.02, "residual scale as a fraction of the image height (5.4 px at 270 rows)", "chosen")
+    offsets: bool = param(
+        True, "fit one rest-space offset per model keypoint at the key frames (known poses) so the term "
+        "pulls toward where the detector puts this actor's joints, not anny's regressor's "
+        "(mocap.energy.keypoint_offsets)", "chosen"
+    )
+    offset_prior: float = param(0.05, "metres: ridge scale of those offsets (unseen components stay 0)", "chosen")
     min_confidence: float = param(0.3, "detections below this visibility are not used", "chosen")
     model_complexity: int = param(1, "BlazePose model: 0 lite, 1 full, 2 heavy", "chosen")
 
     def validate(self) -> None:
         from mocap.errors import ConfigError
 
+        if not self.offset_prior > 0:
+            raise ConfigError(f"keypoints.offset_prior must be > 0, got {self.offset_prior}")
         if self.weight < 0 or not self.sigma > 0:
             raise ConfigError(f"keypoints.weight must be >= 0 and keypoints.sigma > 0, got {self.weight}, {self.sigma}")
         if self.model_complexity not in (0, 1, 2):
@@ -82,7 +90,14 @@ class LossConfig:
         "fires); 'running' = the median of the last `history` frames",
         "chosen",
     )
-    energy_ratio: float = param(1.2, "lost when E_opt exceeds the reference level by this factor", "chosen")
+    signal: Literal["appearance", "total"] = param(
+        "appearance",
+        "what a frame is judged by: 'appearance' = E_opt alone (model-view, view-view), 'total' = the sampled "
+        "energy with the keypoint term and the prior. Walk, dev tier, 100 frames: 'total' judged most frames "
+        "after frame 20 lost, as detection noise raised the keypoint term, at a 4-6 cm joint error throughout",
+        "chosen",
+    )
+    energy_ratio: float = param(1.2, "lost when the signal exceeds the reference level by this factor", "chosen")
     history: int = param(10, "frames in the reference median", "chosen")
     reinit_spread: float = param(2.5, "spread multiplier of the re-initialization's wider sampling", "chosen")
     keypoints: Literal["auto", "always", "never"] = param(
@@ -106,6 +121,8 @@ class LossConfig:
             raise ConfigError(f"loss.history must be >= 1, got {self.history}")
         if self.reference not in ("anchored", "running"):
             raise ConfigError(f"loss.reference must be 'anchored' or 'running', got '{self.reference}'")
+        if self.signal not in ("appearance", "total"):
+            raise ConfigError(f"loss.signal must be 'appearance' or 'total', got '{self.signal}'")
         if self.keypoints not in ("auto", "always", "never"):
             raise ConfigError(f"loss.keypoints must be 'auto', 'always' or 'never', got '{self.keypoints}'")
 

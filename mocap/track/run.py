@@ -105,6 +105,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
 
     generator = torch.Generator().manual_seed(cfg.seed)
     tracker = Tracker(take, model, appearance, cfg, generator)
+    kp_offsets = tracker.calibrate_keypoints(key_poses)
     ckpt = Checkpoint(req.out / "checkpoint.pt", to_dict(cfg) | {"take": str(req.take), "frames": [first, last]})
     state = ckpt.load() if req.resume else None
     results: list[dict] = []
@@ -165,6 +166,8 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
         # lost frames: the candidate kept ("tracked", "wide" sampling or "keypoints")
         "reinit": {str(r["t"]): r.get("reinit", "") for r in results if r["lost"]},
         "energy": [r["energy"] for r in results], "confidence": [r.get("confidence", 1.0) for r in results],
+        # the key frames' keypoint offsets (cm, COCO-17 order), when the keypoint term fitted them
+        "keypoint_offsets_cm": None if kp_offsets is None else (kp_offsets * 100).round(decimals=2).tolist(),
     }))
     if req.overlays:
         out = model(poses)

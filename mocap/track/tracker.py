@@ -21,7 +21,7 @@ from mocap.body.partition import resolve_partition
 from mocap.cameras import project
 from mocap.energy import PoseEnergy, build_observation, soft_model_view_from_verts
 from mocap.energy.keypoints import keypoint_term
-from mocap.init.ik import model_keypoints
+from mocap.energy.keypoint_offsets import offset_keypoints
 from mocap.optimize import hierarchical_isa, initial_spreads, refine_pose
 from mocap.optimize.regularizer import ar_prediction
 from mocap.take import Take
@@ -60,6 +60,7 @@ class Tracker:
         self._prev_gray: dict[str, np.ndarray] = {}
         self._energy_history: list[float] = []
         self.keypoints = self._make_keypoints()
+        self.kp_offsets: torch.Tensor | None = None  # (17, 3) rest-space, from calibrate_keypoints
         self.proposer = None
         if self.keypoints is not None and self.cfg.loss.enabled and self.cfg.loss.keypoints != "never":
             from mocap.track.keypoints import KeypointProposer
@@ -85,6 +86,21 @@ class Tracker:
                 raise InputError(f"{what} needs MediaPipe: {INSTALL_HINT}, or set {off}")
             return None
         return FrameKeypoints(self.take, KeypointConfig(kc.model_complexity, kc.min_confidence))
+
+    def calibrate_keypoints(self, key_poses: dict[int, torch.Tensor]) -> torch.Tensor | None:
+        """Fit the actor's keypoint offsets (mocap.energy.keypoint_offsets) at the key frames, where
+        the pose is known; the keypoint term uses them from then on. Returns (17, 3) metres or None."""
+        kc = self.cfg.keypoints
+        if self.keypoints is None or kc.weight <= 0 or not kc.offsets or not key_poses:
+            return None
+        from mocap.energy.keypoint_offsets import fit_keypoint_offsets
+
+        frames = sorted(key_poses)
+        sigma = kc.sigma * self.take.cameras[0].height
+        obs = [self.keypoints.observation(t, sigma) for t in frames]
+        poses = torch.stack([key_poses[t].to(self.model.dtype) for t in frames])
+        self.kp_offsets = fit_keypoint_offsets(self.model, poses, obs, prior=kc.offset_prior)
+        return self.kp_offsets
 
     def close(self) -> None:
         """Release the keypoint detector."""
@@ -160,13 +176,16 @@ class Tracker:
         secs["keypoints"] = time.perf_counter() - t0 - secs["observation"]
 
         def kp_energy(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
-            return kp_w * keypoint_term(model_keypoints(self.model, poses), kp_obs)
+            return kp_w * keypoint_term(offset_keypoints(self.model, poses, self.kp_offsets), kp_obs)
+
+        def appearance_of(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,) E_opt alone
+            if part is not None:
+                part.set_batch(poses)
+            return energy(self.model.vertices(poses)).total
 
         def energy_around(centre: torch.Tensor):
             def energy_of(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
-                if part is not None:
-                    part.set_batch(poses)
-                e = energy(self.model.vertices(poses)).total
+                e = appearance_of(poses)
                 if kp_obs is not None:
                     e = e + kp_energy(poses).to(e.dtype)
                 if prior_w > 0:  # keeps DoFs the images barely constrain from random-walking
@@ -205,11 +224,15 @@ class Tracker:
                 pose = refined
         secs["refinement"] = time.perf_counter() - t2
         e = float(energy_of(pose[None])[0])
+        # the loss signal: E_opt alone by default, since the keypoint term grows with detection
+        # noise, not with tracking error, and judged most later frames lost (see LossConfig.signal)
+        by_appearance = self.cfg.loss.signal == "appearance"
+        sig = float(appearance_of(pose[None])[0]) if by_appearance else e
         lost = recovered = False
         kept = ""
         level = self.energy_level()
         if self.cfg.loss.enabled and self.cfg.sampler.enabled and level is not None:
-            if e > self.cfg.loss.energy_ratio * level:
+            if sig > self.cfg.loss.energy_ratio * level:
                 lost = True
                 t3 = time.perf_counter()
                 # candidates, each scored by E_opt plus the prior around its own proposal
@@ -227,13 +250,14 @@ class Tracker:
                     if ec < best[3]:
                         best = ("wide", cand, cspread, ec)
                 kept, pose, spread, e = best
-                recovered = e <= self.cfg.loss.energy_ratio * level
+                sig = float(appearance_of(pose[None])[0]) if by_appearance else e
+                recovered = sig <= self.cfg.loss.energy_ratio * level
                 secs["reinit"] = time.perf_counter() - t3
-        self._energy_history.append(e)
+        self._energy_history.append(sig)
         secs["raster"] = energy.timings["raster"]
         secs["energy"] = energy.timings["energy"]
         secs["total"] = time.perf_counter() - t0
-        conf = 1.0 if level is None else float(min(1.0, level / max(e, 1e-12)))
+        conf = 1.0 if level is None else float(min(1.0, level / max(sig, 1e-12)))
         return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf, kept)
 
     def energy_level(self) -> float | None:
