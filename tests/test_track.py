@@ -116,6 +116,22 @@ def test_frames_json_has_confidence(tracked):
     f = json.loads((out / "frames.json").read_text())
     assert f["frame_index"] == [0, 1, 2, 3] and len(f["confidence"]) == 4
     assert all(0 < c <= 1 for c in f["confidence"])
+    assert f["contact_feet"] == [0, 0, 0, 0]  # the foot-contact term is off by default
+
+
+def test_contact_term_pins_a_foot(tiny_take, tmp_path):
+    """contact.weight > 0: the tiny take's actor stands on both feet, so from frame 2 on (two
+    finished frames) the term pins at least one of them."""
+    run_track(tiny_take, tmp_path / "c", frames=(0, 4), overrides=["contact.weight=0.01"])
+    feet = json.loads((tmp_path / "c" / "frames.json").read_text())["contact_feet"]
+    assert feet[:2] == [0, 0] and max(feet) >= 1, feet
+
+
+def test_contact_config_checked():
+    from mocap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="contact"):
+        load_config(TrackConfig, None, ["contact.scale=0"])
 
 
 def test_loss_config_checked():

@@ -80,6 +80,21 @@ def test_lost_frames_are_reinitialized_and_reported(tiny_take, tmp_path, monkeyp
     assert "reinit" in json.loads((out / "timing.json").read_text())["seconds_per_frame"]
 
 
+def test_reinit_candidates_that_jump_are_not_kept(tiny_take, tmp_path, monkeypatch):
+    """loss.max_root_jump: a candidate whose pelvis leaves the prediction by more is never kept
+    (here: any move at all), so every lost frame keeps the tracked pose."""
+    from mocap.track.run import TrackRequest, track
+    from mocap.track.tracker import Tracker
+
+    monkeypatch.setattr(Tracker, "energy_level", lambda self: 1e-6)
+    cfg = load_config(TrackConfig, None, FAST + ["loss.keypoints=always", "loss.wide_with_keypoints=true",
+                                                 "loss.max_root_jump=0.000000001"])
+    out = tmp_path / "jump"
+    track(TrackRequest(take=tiny_take, out=out, init="gt", frames=(0, 3), overlays=False, progress=False), cfg)
+    f = json.loads((out / "frames.json").read_text())
+    assert f["reinit"] == {"1": "tracked", "2": "tracked"}
+
+
 def test_keypoints_on_without_mediapipe_is_one_line(tiny_take, tmp_path, monkeypatch):
     import mocap.track.keypoints as reinit
     from mocap.errors import InputError

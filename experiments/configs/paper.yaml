@@ -125,12 +125,18 @@ keypoints:  # 2D body keypoints beside E_opt
   offset_prior: 0.05  # [chosen] metres: ridge scale of those offsets (unseen components stay 0)
   min_confidence: 0.3  # [chosen] detections below this visibility are not used
   model_complexity: 1  # [chosen] BlazePose model: 0 lite, 1 full, 2 heavy
+contact:  # foot contact with the ground
+  weight: 0.0  # [chosen] weight of the foot-contact term in sampling and refinement (0 = off, the paper). Pins a foot on the ground where it was put down. Off by default: on the 5-degree karate take (dev tier) the body slid up to 15 cm along the viewing direction with both feet on the floor, but weight 0.01 left the error where it was (frames 45-64: 5-15 cm either way)
+  height_margin: 0.03  # [chosen] metres above the key frame's standing ankle height still on the ground
+  max_speed: 0.02  # [chosen] metres per frame a foot in contact may move (above: it is stepping)
+  scale: 0.01  # [chosen] metres of horizontal slide at which the term's cost turns from quadratic to linear
 loss:  # tracking-loss detection
   enabled: true  # [chosen] judge each frame and re-initialize lost ones
   reference: anchored  # [chosen] energy level a frame is judged against: 'anchored' = the median of the first `history` tracked frames, kept (slow drift raises E_opt with the error: a running median follows it and never fires); 'running' = the median of the last `history` frames
   signal: appearance  # [chosen] what a frame is judged by: 'appearance' = E_opt alone (model-view, view-view), 'total' = the sampled energy with the keypoint term and the prior. Walk, dev tier, 100 frames: 'total' judged most frames after frame 20 lost, as detection noise raised the keypoint term, at a 4-6 cm joint error throughout
   energy_ratio: 1.2  # [chosen] lost when the signal exceeds the reference level by this factor
   history: 10  # [chosen] frames in the reference median
+  max_root_jump: 0.1  # [chosen] metres: a re-initialization candidate whose pelvis is farther than this from the predicted pose's is not kept (a body does not jump between frames; walk, dev tier: a fit to a bad detection slid 24 cm in depth and scored lower than the truth)
   reinit_spread: 2.5  # [chosen] spread multiplier of the re-initialization's wider sampling
   keypoints: never  # [chosen] re-initialization also samples around the pose fitted to body keypoints (MediaPipe in every view, triangulation, IK); kept only where E_opt is lower. 'auto' = when the keypoints extra is installed, 'always' = an error without it, 'never' = wide sampling only
   wide_with_keypoints: false  # [chosen] also run the wide sampling when a keypoint proposal exists (walk, dev tier: it was kept in none of 44 lost frames, and costs one more ISA run per lost frame)

@@ -79,6 +79,27 @@ class KeypointTermConfig:
 
 
 @dataclass
+class ContactConfig:
+    """Planted feet do not slide (mocap.energy.contact; ours, not the paper's)."""
+
+    weight: float = param(
+        0.0, "weight of the foot-contact term in sampling and refinement (0 = off, the paper). Pins a foot "
+        "on the ground where it was put down. Off by default: on the 5-degree karate take (dev tier) the "
+        "body slid up to 15 cm along the viewing direction with both feet on the floor, but weight 0.01 "
+        "left the error where it was (frames 45-64: 5-15 cm either way)", "chosen"
+    )
+    height_margin: float = param(0.03, "metres above the key frame's standing ankle height still on the ground", "chosen")
+    max_speed: float = param(0.02, "metres per frame a foot in contact may move (above: it is stepping)", "chosen")
+    scale: float = param(0.01, "metres of horizontal slide at which the term's cost turns from quadratic to linear", "chosen")
+
+    def validate(self) -> None:
+        from mocap.errors import ConfigError
+
+        if self.weight < 0 or not self.scale > 0 or self.height_margin < 0 or not self.max_speed > 0:
+            raise ConfigError("contact.weight and contact.height_margin must be >= 0, contact.scale and contact.max_speed > 0")
+
+
+@dataclass
 class LossConfig:
     """Detection of tracking loss and re-initialization."""
 
@@ -99,6 +120,11 @@ class LossConfig:
     )
     energy_ratio: float = param(1.2, "lost when the signal exceeds the reference level by this factor", "chosen")
     history: int = param(10, "frames in the reference median", "chosen")
+    max_root_jump: float = param(
+        0.1, "metres: a re-initialization candidate whose pelvis is farther than this from the predicted "
+        "pose's is not kept (a body does not jump between frames; walk, dev tier: a fit to a bad "
+        "detection slid 24 cm in depth and scored lower than the truth)", "chosen"
+    )
     reinit_spread: float = param(2.5, "spread multiplier of the re-initialization's wider sampling", "chosen")
     keypoints: Literal["auto", "always", "never"] = param(
         "auto",
@@ -117,6 +143,8 @@ class LossConfig:
 
         if not self.energy_ratio > 1.0:
             raise ConfigError(f"loss.energy_ratio must be > 1, got {self.energy_ratio}")
+        if not self.max_root_jump > 0:
+            raise ConfigError(f"loss.max_root_jump must be > 0, got {self.max_root_jump}")
         if self.history < 1:
             raise ConfigError(f"loss.history must be >= 1, got {self.history}")
         if self.reference not in ("anchored", "running"):
@@ -182,6 +210,7 @@ class TrackConfig:
     )
     refine_soft_sigma: float = param(1.0, "edge width of that term's soft coverage (pixels of the window grid)", "chosen")
     keypoints: KeypointTermConfig = param(KeypointTermConfig(), "2D body keypoints beside E_opt")
+    contact: ContactConfig = param(ContactConfig(), "foot contact with the ground")
     loss: LossConfig = param(LossConfig(), "tracking-loss detection")
     prediction: Literal["ar", "previous"] = param(
         "ar", "starting pose: AR(3) extrapolation of the last poses, or the previous pose", "chosen"

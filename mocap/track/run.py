@@ -106,6 +106,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
     generator = torch.Generator().manual_seed(cfg.seed)
     tracker = Tracker(take, model, appearance, cfg, generator)
     kp_offsets = tracker.calibrate_keypoints(key_poses)
+    tracker.set_stand_height(key_poses)
     ckpt = Checkpoint(req.out / "checkpoint.pt", to_dict(cfg) | {"take": str(req.take), "frames": [first, last]})
     state = ckpt.load() if req.resume else None
     results: list[dict] = []
@@ -118,6 +119,8 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
     if start_pose is None:
         start_pose = model.pose_from_dict(take.init["keyframes"][0]["pose"])
     history = [start_pose] + [torch.as_tensor(r["pose"]) for r in results]
+    for r in results:  # a resumed run replays the finished frames (the foot-contact anchors)
+        tracker.observe_pose(torch.as_tensor(r["pose"]))
     done = {r["t"] for r in results}
     bar = tqdm(range(first, last), desc="track", unit="frame", disable=not req.progress, initial=len(done))
     try:
@@ -130,10 +133,11 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
             else:
                 fr = tracker.track_frame(t, history[-4:], prev_t)
             history.append(fr.pose)
+            tracker.observe_pose(fr.pose)
             results.append({
                 "t": t, "pose": fr.pose.tolist(), "uncertainty": fr.uncertainty.tolist(),
                 "energy": fr.energy, "lost": fr.lost, "recovered": fr.recovered, "seconds": fr.seconds,
-                "confidence": fr.confidence, "reinit": fr.reinit,
+                "confidence": fr.confidence, "reinit": fr.reinit, "contact_feet": fr.contact_feet,
             })
             bar.update(1)
             bar.set_postfix(E=f"{fr.energy:.3f}", spf=f"{fr.seconds.get('total', 0):.1f}s")
@@ -166,6 +170,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
         # lost frames: the candidate kept ("tracked", "wide" sampling or "keypoints")
         "reinit": {str(r["t"]): r.get("reinit", "") for r in results if r["lost"]},
         "energy": [r["energy"] for r in results], "confidence": [r.get("confidence", 1.0) for r in results],
+        "contact_feet": [r.get("contact_feet", 0) for r in results],  # feet pinned by the contact term
         # the key frames' keypoint offsets (cm, COCO-17 order), when the keypoint term fitted them
         "keypoint_offsets_cm": None if kp_offsets is None else (kp_offsets * 100).round(decimals=2).tolist(),
     }))

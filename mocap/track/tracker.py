@@ -21,7 +21,9 @@ from mocap.body.partition import resolve_partition
 from mocap.cameras import project
 from mocap.energy import PoseEnergy, build_observation, soft_model_view_from_verts
 from mocap.energy.keypoints import keypoint_term
+from mocap.energy.contact import ANKLES, contact_anchors, contact_term
 from mocap.energy.keypoint_offsets import offset_keypoints
+from mocap.init.ik import model_keypoints
 from mocap.optimize import hierarchical_isa, initial_spreads, refine_pose
 from mocap.optimize.regularizer import ar_prediction
 from mocap.take import Take
@@ -44,6 +46,7 @@ class FrameResult:
     seconds: dict[str, float] = field(default_factory=dict)
     confidence: float = 1.0  # reference energy level / this frame's energy, at most 1
     reinit: str = ""  # lost frames: which candidate was kept ("tracked", "wide", "keypoints")
+    contact_feet: int = 0  # feet pinned by the foot-contact term at this frame
 
 
 class Tracker:
@@ -61,6 +64,8 @@ class Tracker:
         self._energy_history: list[float] = []
         self.keypoints = self._make_keypoints()
         self.kp_offsets: torch.Tensor | None = None  # (17, 3) rest-space, from calibrate_keypoints
+        self.stand_height: float | None = None  # ankle z when standing (key frames), for foot contact
+        self._ankles: list[torch.Tensor] = []  # (2, 3) per finished frame, for the contact anchors
         self.proposer = None
         if self.keypoints is not None and self.cfg.loss.enabled and self.cfg.loss.keypoints != "never":
             from mocap.track.keypoints import KeypointProposer
@@ -101,6 +106,24 @@ class Tracker:
         poses = torch.stack([key_poses[t].to(self.model.dtype) for t in frames])
         self.kp_offsets = fit_keypoint_offsets(self.model, poses, obs, prior=kc.offset_prior)
         return self.kp_offsets
+
+    def set_stand_height(self, key_poses: dict[int, torch.Tensor]) -> float | None:
+        """The standing ankle height: the lower ankle at the key frames (the capture guide asks for
+        the actor standing on the ground there)."""
+        if not key_poses:
+            return None
+        from mocap.energy.contact import ANKLES
+
+        poses = torch.stack([p.to(self.model.dtype) for p in key_poses.values()])
+        self.stand_height = float(model_keypoints(self.model, poses)[:, list(ANKLES), 2].min())
+        return self.stand_height
+
+    def observe_pose(self, pose: torch.Tensor) -> None:
+        """Record a finished frame's pose (39,) (tracked, registered, or replayed on resume)."""
+        from mocap.energy.contact import ANKLES
+
+        with torch.no_grad():
+            self._ankles.append(model_keypoints(self.model, pose.to(self.model.dtype)[None])[0, list(ANKLES)])
 
     def close(self) -> None:
         """Release the keypoint detector."""
@@ -178,16 +201,33 @@ class Tracker:
         def kp_energy(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
             return kp_w * keypoint_term(offset_keypoints(self.model, poses, self.kp_offsets), kp_obs)
 
+        cc = self.cfg.contact
+        contact = None
+        if cc.weight > 0 and self.stand_height is not None and len(self._ankles) >= 2:
+            anchors, active = contact_anchors(torch.stack(self._ankles), self.stand_height, cc.height_margin, cc.max_speed)
+            if active.any():
+                contact = (anchors, active)
+
+        def contact_energy(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
+            ankles = model_keypoints(self.model, poses)[:, list(ANKLES)]
+            return cc.weight * contact_term(ankles, contact[0], contact[1], cc.scale)
+
         def appearance_of(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,) E_opt alone
             if part is not None:
                 part.set_batch(poses)
             return energy(self.model.vertices(poses)).total
 
+        def data_of(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,) every term but the prior
+            e = appearance_of(poses)
+            if kp_obs is not None:
+                e = e + kp_energy(poses).to(e.dtype)
+            if contact is not None:
+                e = e + contact_energy(poses).to(e.dtype)
+            return e
+
         def energy_around(centre: torch.Tensor):
             def energy_of(poses: torch.Tensor) -> torch.Tensor:  # (B, 39) -> (B,)
-                e = appearance_of(poses)
-                if kp_obs is not None:
-                    e = e + kp_energy(poses).to(e.dtype)
+                e = data_of(poses)
                 if prior_w > 0:  # keeps DoFs the images barely constrain from random-walking
                     e = e + prior_w * (((poses - centre) / spreads) ** 2).mean(-1)
                 return e
@@ -205,7 +245,7 @@ class Tracker:
         if self.cfg.use_refine:
             extra = None
             w_soft = self.cfg.refine_soft_model_view
-            if w_soft > 0 or kp_obs is not None:
+            if w_soft > 0 or kp_obs is not None or contact is not None:
                 faces, sigma = self.model.faces, self.cfg.refine_soft_sigma
 
                 def extra(p: torch.Tensor) -> torch.Tensor:  # (1, 39) -> (): soft eq. (6) and/or E_kp
@@ -214,6 +254,8 @@ class Tracker:
                         e = e + w_soft * soft_model_view_from_verts(self.model.vertices(p), faces, obs, sigma).mean()
                     if kp_obs is not None:
                         e = e + kp_energy(p).sum()
+                    if contact is not None:
+                        e = e + contact_energy(p).sum()
                     return e
 
             res = refine_pose(self.model, pose, cams, imgs, history, self.cfg.refine, extra_energy=extra)
@@ -235,21 +277,31 @@ class Tracker:
             if sig > self.cfg.loss.energy_ratio * level:
                 lost = True
                 t3 = time.perf_counter()
-                # candidates, each scored by E_opt plus the prior around its own proposal
-                best = ("tracked", pose, spread, e)
+                # candidates, each sampled with the prior around its own proposal but compared by
+                # the data terms alone: with each candidate's own prior, a proposal paid no prior
+                # at all and won (walk, frame 61: a keypoint fit 34 cm off replaced a 3 cm track)
+                best = ("tracked", pose, spread, float(data_of(pose[None])[0]))
+                hips_then = model_keypoints(self.model, start[None])[0, 11:13].mean(0)
+
+                def plausible(cand: torch.Tensor) -> bool:
+                    # a body does not jump: the pelvis stays near the prediction (walk, frame 61: a
+                    # fit to a bad detection slid 24 cm in depth and still scored lower)
+                    hips = model_keypoints(self.model, cand[None])[0, 11:13].mean(0)
+                    return float((hips - hips_then).norm()) <= self.cfg.loss.max_root_jump
+
                 proposal = self.proposer.propose(t, pose) if self.proposer is not None else None
                 if proposal is not None:
-                    around = energy_around(proposal)
-                    cand, cspread, _ = self._sample(around, proposal, 1.0)
-                    ec = float(around(cand[None])[0])
-                    if ec < best[3]:
+                    cand, cspread, _ = self._sample(energy_around(proposal), proposal, 1.0)
+                    ec = float(data_of(cand[None])[0])
+                    if ec < best[3] and plausible(cand):
                         best = ("keypoints", cand, cspread, ec)
                 if proposal is None or self.cfg.loss.wide_with_keypoints:
                     cand, cspread, _ = self._sample(energy_of, history[-1], self.cfg.loss.reinit_spread)
-                    ec = float(energy_of(cand[None])[0])
-                    if ec < best[3]:
+                    ec = float(data_of(cand[None])[0])
+                    if ec < best[3] and plausible(cand):
                         best = ("wide", cand, cspread, ec)
-                kept, pose, spread, e = best
+                kept, pose, spread, _ = best
+                e = float(energy_of(pose[None])[0])
                 sig = float(appearance_of(pose[None])[0]) if by_appearance else e
                 recovered = sig <= self.cfg.loss.energy_ratio * level
                 secs["reinit"] = time.perf_counter() - t3
@@ -258,7 +310,8 @@ class Tracker:
         secs["energy"] = energy.timings["energy"]
         secs["total"] = time.perf_counter() - t0
         conf = 1.0 if level is None else float(min(1.0, level / max(sig, 1e-12)))
-        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf, kept)
+        feet = 0 if contact is None else int(contact[1].sum())
+        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf, kept, feet)
 
     def energy_level(self) -> float | None:
         """The reference energy a frame is judged against (None before 3 tracked frames)."""
