@@ -81,14 +81,14 @@ def test_lost_frames_are_reinitialized_and_reported(tiny_take, tmp_path, monkeyp
 
 
 def test_reinit_candidates_that_jump_are_not_kept(tiny_take, tmp_path, monkeypatch):
-    """loss.max_root_jump: a candidate whose pelvis leaves the prediction by more is never kept
+    """loss.max_jump: a candidate whose keypoints leave the prediction by more is never kept
     (here: any move at all), so every lost frame keeps the tracked pose."""
     from mocap.track.run import TrackRequest, track
     from mocap.track.tracker import Tracker
 
     monkeypatch.setattr(Tracker, "energy_level", lambda self: 1e-6)
     cfg = load_config(TrackConfig, None, FAST + ["loss.keypoints=always", "loss.wide_with_keypoints=true",
-                                                 "loss.max_root_jump=0.000000001"])
+                                                 "loss.max_jump=0.000000001"])
     out = tmp_path / "jump"
     track(TrackRequest(take=tiny_take, out=out, init="gt", frames=(0, 3), overlays=False, progress=False), cfg)
     f = json.loads((out / "frames.json").read_text())

@@ -136,7 +136,7 @@ loss:  # tracking-loss detection
   signal: appearance  # [chosen] what a frame is judged by: 'appearance' = E_opt alone (model-view, view-view), 'total' = the sampled energy with the keypoint term and the prior. Walk, dev tier, 100 frames: 'total' judged most frames after frame 20 lost, as detection noise raised the keypoint term, at a 4-6 cm joint error throughout
   energy_ratio: 1.2  # [chosen] lost when the signal exceeds the reference level by this factor
   history: 10  # [chosen] frames in the reference median
-  max_root_jump: 0.1  # [chosen] metres: a re-initialization candidate whose pelvis is farther than this from the predicted pose's is not kept (a body does not jump between frames; walk, dev tier: a fit to a bad detection slid 24 cm in depth and scored lower than the truth)
+  max_jump: 0.15  # [chosen] metres: a re-initialization candidate whose COCO keypoints lie farther than this from the predicted pose's, on average, is not kept (a body does not jump between frames; walk, dev tier, frame 61: a fit to a bad detection, turned about the pelvis, was 27 cm away and scored lower than the truth; kept recoveries were 4-6 cm away)
   reinit_spread: 2.5  # [chosen] spread multiplier of the re-initialization's wider sampling
   keypoints: never  # [chosen] re-initialization also samples around the pose fitted to body keypoints (MediaPipe in every view, triangulation, IK); kept only where E_opt is lower. 'auto' = when the keypoints extra is installed, 'always' = an error without it, 'never' = wide sampling only
   wide_with_keypoints: false  # [chosen] also run the wide sampling when a keypoint proposal exists (walk, dev tier: it was kept in none of 44 lost frames, and costs one more ISA run per lost frame)

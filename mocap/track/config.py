@@ -120,10 +120,11 @@ class LossConfig:
     )
     energy_ratio: float = param(1.2, "lost when the signal exceeds the reference level by this factor", "chosen")
     history: int = param(10, "frames in the reference median", "chosen")
-    max_root_jump: float = param(
-        0.1, "metres: a re-initialization candidate whose pelvis is farther than this from the predicted "
-        "pose's is not kept (a body does not jump between frames; walk, dev tier: a fit to a bad "
-        "detection slid 24 cm in depth and scored lower than the truth)", "chosen"
+    max_jump: float = param(
+        0.15, "metres: a re-initialization candidate whose COCO keypoints lie farther than this from the "
+        "predicted pose's, on average, is not kept (a body does not jump between frames; walk, dev tier, "
+        "frame 61: a fit to a bad detection, turned about the pelvis, was 27 cm away and scored lower "
+        "than the truth; kept recoveries were 4-6 cm away)", "chosen"
     )
     reinit_spread: float = param(2.5, "spread multiplier of the re-initialization's wider sampling", "chosen")
     keypoints: Literal["auto", "always", "never"] = param(
@@ -143,8 +144,8 @@ class LossConfig:
 
         if not self.energy_ratio > 1.0:
             raise ConfigError(f"loss.energy_ratio must be > 1, got {self.energy_ratio}")
-        if not self.max_root_jump > 0:
-            raise ConfigError(f"loss.max_root_jump must be > 0, got {self.max_root_jump}")
+        if not self.max_jump > 0:
+            raise ConfigError(f"loss.max_jump must be > 0, got {self.max_jump}")
         if self.history < 1:
             raise ConfigError(f"loss.history must be >= 1, got {self.history}")
         if self.reference not in ("anchored", "running"):

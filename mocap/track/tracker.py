@@ -281,13 +281,15 @@ class Tracker:
                 # the data terms alone: with each candidate's own prior, a proposal paid no prior
                 # at all and won (walk, frame 61: a keypoint fit 34 cm off replaced a 3 cm track)
                 best = ("tracked", pose, spread, float(data_of(pose[None])[0]))
-                hips_then = model_keypoints(self.model, start[None])[0, 11:13].mean(0)
+                kp_then = model_keypoints(self.model, start[None])[0]  # (17, 3) of the prediction
 
                 def plausible(cand: torch.Tensor) -> bool:
-                    # a body does not jump: the pelvis stays near the prediction (walk, frame 61: a
-                    # fit to a bad detection slid 24 cm in depth and still scored lower)
-                    hips = model_keypoints(self.model, cand[None])[0, 11:13].mean(0)
-                    return float((hips - hips_then).norm()) <= self.cfg.loss.max_root_jump
+                    # a body does not jump between frames: the keypoints on average stay near the
+                    # prediction's (walk, frame 61: a fit to a bad detection, turned about the pelvis,
+                    # moved them by 27 cm on average, the pelvis by 1.9 cm, and still scored lower;
+                    # the kept recoveries of that run moved them by 4-6 cm)
+                    kp = model_keypoints(self.model, cand[None])[0]
+                    return float((kp - kp_then).norm(dim=-1).mean()) <= self.cfg.loss.max_jump
 
                 proposal = self.proposer.propose(t, pose) if self.proposer is not None else None
                 if proposal is not None:
