@@ -1,4 +1,5 @@
-"""``mocap calibrate TAKE``: moving-camera calibration by structure from motion, or ``--import``.
+"""``mocap calibrate TAKE``: moving-camera calibration by structure from motion, still cameras from
+the actor's keypoints (``--method people``), or ``--import``.
 
 Writes ``TAKE/cameras.json`` (the contract's format, one pose per video frame) and the side report
 ``TAKE/calibration_report.json`` (which frames were sampled, how each frame was registered: "sfm",
@@ -21,10 +22,16 @@ def add_arguments(p) -> None:
     p.add_argument("--fps", type=float, help="with --import: frame rate for COLMAP/Qualisys (default: the videos')")
     p.add_argument("--out", type=Path, help="where to write (default TAKE/cameras.json)")
     p.add_argument("--force", action="store_true", help="overwrite an existing cameras.json")
+    p.add_argument("--method", choices=("sfm", "people"), default="sfm",
+                   help="sfm: structure from motion of the background (moving cameras, default); people: still "
+                        "cameras from the actor's body keypoints seen at the same instants (wide baselines, e.g. a "
+                        "lab; needs mediapipe and synchronized videos, 3 or more cameras advised)")
     g = p.add_argument_group("structure from motion")
     g.add_argument("--every", type=int, help="sample every k-th video frame (default: --max-frames spread evenly)")
-    g.add_argument("--max-frames", type=int, default=15, help="sampled frames per video (default 15)")
-    g.add_argument("--width", type=int, default=480, help="working width in pixels (default 480)")
+    g.add_argument("--max-frames", type=int, default=None,
+                   help="sampled frames per video (default 15; 100 with --method people)")
+    g.add_argument("--width", type=int, default=None,
+                   help="working width in pixels (default 480; 540 with --method people)")
     g.add_argument("--mask", default="auto", choices=("auto", "segmenter", "motion", "none"),
                    help="how the person is kept out of the features (default auto: segmenter if mediapipe is "
                         "installed, else motion)")
@@ -60,13 +67,15 @@ def run(args) -> int:
         print(f"mocap calibrate: imported {args.import_file} -> {out}: {kinds}")
         return 0
 
+    if args.method == "people":
+        return _people(args, take, out)
     from mocap.calibrate import CalibrateOptions, SfmOptions, calibrate_take
 
     if args.threads < 1:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
     sfm = SfmOptions(camera_model=args.camera_model.upper(), refine_principal_point=args.refine_principal_point,
                      threads=args.threads, seed=args.seed, mapper=args.mapper)
-    opts = CalibrateOptions(every=args.every, max_frames=args.max_frames, width=args.width, mask=args.mask,
+    opts = CalibrateOptions(every=args.every, max_frames=args.max_frames or 15, width=args.width or 480, mask=args.mask,
                             actor_height=args.actor_height, scale_distance=args.scale_distance,
                             cameras=[c.strip() for c in args.cameras.split(",")] if args.cameras else None,
                             work=str(args.work) if args.work else None, sfm=sfm, progress=not args.quiet)
@@ -80,4 +89,23 @@ def run(args) -> int:
     scale = world["scale_from"] + (" (1.70 m assumed; give --actor-height)" if world.get("actor_height_assumed") else "")
     print(f"mocap calibrate: wrote {out}: {regs}; reprojection {report['reprojection_error_px']:.2f} px; "
           f"scale from {scale}; {report['seconds']['total']:.0f} s")
+    return 0
+
+
+def _people(args, take: Path, out: Path) -> int:
+    from mocap.calibrate.people import calibrate_take_people
+
+    if args.every is not None and args.every < 1:
+        raise InputError(f"--every must be >= 1, got {args.every}")
+    if args.max_frames is not None and args.max_frames < 10:
+        raise InputError(f"--max-frames must be >= 10 with --method people, got {args.max_frames}")
+    cams = [c.strip() for c in args.cameras.split(",")] if args.cameras else None
+    _, report = calibrate_take_people(take, out, every=args.every, max_frames=args.max_frames or 100,
+                                      width=args.width or 540, actor_height=args.actor_height,
+                                      cameras=cams, progress=not args.quiet)
+    per = "; ".join(f"{n}: f {c['focal_px_working']:.0f} px, {c['median_reprojection_px']:.1f} px median residual"
+                    for n, c in report["cameras"].items())
+    assumed = " (1.70 m assumed; give --actor-height)" if report["world"].get("actor_height_assumed") else ""
+    print(f"mocap calibrate: wrote {out} (still cameras from the actor's keypoints, {report['timeline_frames']} "
+          f"frames): {per}; scale from the actor's height{assumed}; {report['seconds']['total']:.0f} s")
     return 0

@@ -50,6 +50,9 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder: OUT/take (the take) and OUT/result")
     p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
                    help="use this calibration (COLMAP model, Qualisys .qca.txt, cameras.json) instead of SfM")
+    p.add_argument("--calibrate-method", choices=("sfm", "people"), default="sfm",
+                   help="without --calibration: sfm (moving cameras, default) or people (still cameras from the "
+                        "actor's keypoints), passed to mocap calibrate --method")
     p.add_argument("--config", type=Path, default=None, help="tracker config (YAML/TOML), passed to mocap track")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="tracker config override (repeatable)")
     p.add_argument("--frames", default=None, metavar="A:B", help="timeline frames to track (B exclusive)")
@@ -228,8 +231,12 @@ def _stage_calibrate(step, args, take: Path) -> None:
         cams = fit_calibration(args.calibration, json.loads((take / "footage.json").read_text())["videos"])
         write_cameras_json(take / "cameras.json", cams)
         return
-    step("calibrate", "structure from motion (mocap calibrate)")
-    _call(["calibrate", str(take)], "calibrate", hint="pass --calibration FILE to use an existing calibration")
+    if args.calibrate_method == "people":
+        step("calibrate", "still cameras from the actor's keypoints (mocap calibrate --method people)")
+    else:
+        step("calibrate", "structure from motion (mocap calibrate)")
+    _call(["calibrate", str(take), "--method", args.calibrate_method], "calibrate",
+          hint="pass --calibration FILE to use an existing calibration")
 
 
 def _stage_init(step, args, take: Path) -> None:
