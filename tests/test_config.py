@@ -40,6 +40,17 @@ def test_file_and_overrides(tmp_path):
     assert cfg.particles == 12 and cfg.inner.lam == 1.0 and isinstance(cfg.inner.lam, float)
 
 
+def test_exponent_floats_are_numbers(tmp_path):
+    """YAML 1.1 reads ``1e-9`` as a string; our loader reads it as YAML 1.2 does, in files and --set."""
+    (tmp_path / "c.yaml").write_text("inner:\n  lam: 5e-3\n")
+    cfg = load_config(Outer, tmp_path / "c.yaml", [])
+    assert cfg.inner.lam == 0.005
+    cfg = load_config(Outer, None, ["inner.lam=1e-9"])
+    assert cfg.inner.lam == 1e-9
+    with pytest.raises(ConfigError, match="inner.mode"):  # a word stays a word
+        load_config(Outer, None, ["inner.mode=1e"])
+
+
 @pytest.mark.parametrize(
     "data, key",
     [
