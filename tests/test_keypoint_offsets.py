@@ -102,3 +102,30 @@ def test_unseen_depth_stays_zero(body64):
     along = (shift @ view).abs()
     assert along.max() < 0.02
     assert (shift[:, 2] - true_shift[:, 2]).abs().mean() < 0.02
+
+
+def test_inverse_kinematics_aims_the_offset_keypoints(body64):
+    """The re-initialization's IK with the actor's offsets lands on the pose whose offset keypoints
+    were observed; without them it is pulled off by the bias."""
+    from mocap.init.config import IKConfig
+    from mocap.init.ik import fit_pose
+
+    truth = _pose(body64)
+    truth[0, 6:] = 0.2 * torch.sin(torch.arange(33, dtype=torch.float64))  # a non-rest pose
+    truth = body64.clamp(truth)
+    offsets = torch.zeros(17, 3, dtype=torch.float64)
+    offsets[:, 0] = 0.04  # a 4 cm detector bias along x
+    offsets[0] = torch.tensor([0.0, 0.06, 0.03], dtype=torch.float64)
+    X = offset_keypoints(body64, truth, offsets)
+    w = torch.ones(1, 17, dtype=torch.float64)
+    start = truth.clone()
+    start[0, :3] += torch.tensor([0.05, -0.03, 0.02], dtype=torch.float64)
+    cfg = IKConfig(lm_iterations=40)
+    with_off, _ = fit_pose(body64, X, w, None, cfg, init=start, offsets=offsets)
+    without, _ = fit_pose(body64, X, w, None, cfg, init=start)
+
+    def err(pose):
+        return float((offset_keypoints(body64, pose) - offset_keypoints(body64, truth)).norm(dim=-1).mean())
+
+    assert err(with_off) < 0.01  # within 1 cm of the true (anny) keypoints
+    assert err(without) > 2 * err(with_off)

@@ -20,6 +20,7 @@ from torch import Tensor
 from mocap.body import BodyModel, COCO17_NAMES
 from mocap.body import kinematics
 from mocap.cameras import project, triangulate_dlt
+from mocap.energy.keypoint_offsets import offset_keypoints
 from mocap.errors import InputError
 from mocap.init.config import IKConfig
 
@@ -144,15 +145,19 @@ def _robust(r2: Tensor) -> Tensor:
 
 
 def keypoint_residuals(
-    model: BodyModel, pose: Tensor, X: Tensor | None, w3: Tensor | None, views: Views | None, cfg: IKConfig
+    model: BodyModel, pose: Tensor, X: Tensor | None, w3: Tensor | None, views: Views | None, cfg: IKConfig,
+    offsets: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Normalized residual blocks of the IK energy for poses (F, 39).
+
+    ``offsets`` (17, 3): the actor's rest-space keypoint offsets
+    (:mod:`mocap.energy.keypoint_offsets`), so the fit aims the detector's keypoints, not anny's.
 
     Returns r (F, N, D) (N residual blocks of D = 3 entries, 2D ones padded with a zero) and
     their weights (F, N); the energy is sum_n w_n rho(|r_n|^2) + |prior|^2, see
     :func:`keypoint_energy`. The prior is returned as blocks too (weight -1 marks it quadratic).
     """
-    kp = model_keypoints(model, pose)  # (F, 17, 3)
+    kp = model_keypoints(model, pose) if offsets is None else offset_keypoints(model, pose, offsets)  # (F, 17, 3)
     F = pose.shape[0]
     blocks, weights = [], []
     if X is not None and w3 is not None:
@@ -175,13 +180,14 @@ def _energy_from_residuals(r: Tensor, w: Tensor) -> Tensor:
 
 
 def keypoint_energy(
-    model: BodyModel, pose: Tensor, X: Tensor | None, w3: Tensor | None, views: Views | None, cfg: IKConfig
+    model: BodyModel, pose: Tensor, X: Tensor | None, w3: Tensor | None, views: Views | None, cfg: IKConfig,
+    offsets: Tensor | None = None,
 ) -> Tensor:
     """Per-frame IK energy (F,) of poses (F, 39): robust 3D + 2D keypoint terms + prior."""
-    return _energy_from_residuals(*keypoint_residuals(model, pose, X, w3, views, cfg))
+    return _energy_from_residuals(*keypoint_residuals(model, pose, X, w3, views, cfg, offsets))
 
 
-def _lm(model, pose, X, w3, views, cfg: IKConfig, active: slice, iterations: int) -> Tensor:
+def _lm(model, pose, X, w3, views, cfg: IKConfig, active: slice, iterations: int, offsets: Tensor | None = None) -> Tensor:
     """Levenberg-Marquardt on the active DoFs (IRLS for the robust terms), batched over frames;
     each step is projected onto the joint limits and kept only where it lowers the energy."""
     F = pose.shape[0]
@@ -203,7 +209,7 @@ def _lm(model, pose, X, w3, views, cfg: IKConfig, active: slice, iterations: int
         """(F, 39) -> (F, M, 39), zero columns for frozen DoFs."""
         probe = p[:, None].repeat(1, n_act + 1, 1)  # (F, 1 + A, 39)
         probe[:, 1:, act_idx] += h * torch.eye(n_act, dtype=p.dtype)
-        r_all, _ = keypoint_residuals(model, probe.reshape(-1, 39), X_rep, w_rep, views_rep, cfg)
+        r_all, _ = keypoint_residuals(model, probe.reshape(-1, 39), X_rep, w_rep, views_rep, cfg, offsets)
         r_all = r_all.reshape(F, n_act + 1, -1)
         Ja = ((r_all[:, 1:] - r_all[:, :1]) / h).transpose(1, 2)  # (F, M, A)
         J = torch.zeros(F, Ja.shape[1], 39, dtype=p.dtype)
@@ -211,7 +217,7 @@ def _lm(model, pose, X, w3, views, cfg: IKConfig, active: slice, iterations: int
         return J
 
     lam = torch.full((F,), 1e-2, dtype=pose.dtype)
-    r, w = keypoint_residuals(model, pose, X, w3, views, cfg)
+    r, w = keypoint_residuals(model, pose, X, w3, views, cfg, offsets)
     E = _energy_from_residuals(r, w)
     eye = torch.eye(39, dtype=pose.dtype)
     for _ in range(iterations):
@@ -229,7 +235,7 @@ def _lm(model, pose, X, w3, views, cfg: IKConfig, active: slice, iterations: int
             D = A + lam[:, None, None] * (torch.diagonal(A, dim1=1, dim2=2).clamp_min(1e-6)[..., None] * eye)
             step = -torch.linalg.solve(D, g[..., None])[..., 0]
             cand = model.clamp(pose + step)
-            rc, wc = keypoint_residuals(model, cand, X, w3, views, cfg)
+            rc, wc = keypoint_residuals(model, cand, X, w3, views, cfg, offsets)
             Ec = _energy_from_residuals(rc, wc)
             better = Ec < E
             if better.any() or (lam > 1e6).all():
@@ -271,6 +277,7 @@ def fit_pose(
     views: Views | None = None,
     cfg: IKConfig | None = None,
     init: Tensor | None = None,
+    offsets: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Inverse kinematics of F frames at once.
 
@@ -278,6 +285,7 @@ def fit_pose(
         X: (F, 17, 3) target keypoints (world) and w3 (F, 17) their weights (0 = unknown), or None.
         views: 2D observations (reprojection term), or None.
         init: (F, 39) starting poses; default: rest joints with :func:`initial_global`.
+        offsets: (17, 3) the actor's rest-space keypoint offsets, or None (anny's keypoints).
     Returns:
         pose (F, 39) within the joint limits and its energy (F,).
     """
@@ -296,17 +304,17 @@ def fit_pose(
         init = model.rest_pose(F)
         init[:, :6] = initial_global(model, X, w3).to(dtype)
     with one_thread():
-        return _fit(model, X, w3, views, cfg, init)
+        return _fit(model, X, w3, views, cfg, init, offsets)
 
 
-def _fit(model, X, w3, views, cfg: IKConfig, init: Tensor) -> tuple[Tensor, Tensor]:
+def _fit(model, X, w3, views, cfg: IKConfig, init: Tensor, offsets: Tensor | None = None) -> tuple[Tensor, Tensor]:
     pose = model.clamp(init.detach().clone().to(model.dtype))
     if cfg.solver == "lm":
         with torch.no_grad():
             if cfg.global_steps > 0:
-                pose = _lm(model, pose, X, w3, views, cfg, slice(0, 6), max(1, cfg.global_steps // 10))
-            pose = _lm(model, pose, X, w3, views, cfg, slice(0, 39), cfg.lm_iterations)
-            E = keypoint_energy(model, pose, X, w3, views, cfg)
+                pose = _lm(model, pose, X, w3, views, cfg, slice(0, 6), max(1, cfg.global_steps // 10), offsets)
+            pose = _lm(model, pose, X, w3, views, cfg, slice(0, 39), cfg.lm_iterations, offsets)
+            E = keypoint_energy(model, pose, X, w3, views, cfg, offsets)
         return pose, E
     stages = [(cfg.global_steps, slice(0, 6)), (cfg.steps, slice(0, 39))]
     for steps, sl in stages:
@@ -317,7 +325,7 @@ def _fit(model, X, w3, views, cfg: IKConfig, init: Tensor) -> tuple[Tensor, Tens
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps, eta_min=cfg.lr * 0.05)
         for _ in range(steps):
             full = torch.cat([pose[:, : sl.start], var, pose[:, sl.stop :]], 1)
-            E = keypoint_energy(model, full, X, w3, views, cfg).sum()
+            E = keypoint_energy(model, full, X, w3, views, cfg, offsets).sum()
             opt.zero_grad()
             E.backward()
             opt.step()
@@ -327,5 +335,5 @@ def _fit(model, X, w3, views, cfg: IKConfig, init: Tensor) -> tuple[Tensor, Tens
                 var.copy_(full[:, sl])
         pose = torch.cat([pose[:, : sl.start], var.detach(), pose[:, sl.stop :]], 1)
     with torch.no_grad():
-        E = keypoint_energy(model, pose, X, w3, views, cfg)
+        E = keypoint_energy(model, pose, X, w3, views, cfg, offsets)
     return pose.detach(), E

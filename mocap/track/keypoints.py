@@ -98,6 +98,7 @@ class KeypointProposer:
         self.model = model
         self.ikcfg = ik or IKConfig(lm_iterations=20)
         self.min_views = min_views
+        self.offsets: Tensor | None = None  # (17, 3) the actor's keypoint offsets, set by the tracker
         self.last_report: dict = {}
 
     def propose(self, t: int, start: Tensor) -> Tensor | None:
@@ -115,7 +116,7 @@ class KeypointProposer:
         two_views = views.conf.shape[1] >= 2
         pose, E = fit_pose(
             self.model, X.to(dt) if two_views else None, w3.to(dt) if two_views else None, vdt, self.ikcfg,
-            init=start.detach().to(dt)[None],
+            init=start.detach().to(dt)[None], offsets=None if self.offsets is None else self.offsets.to(dt),
         )
         self.last_report["ik_energy"] = round(float(E[0]), 3)
         self.last_report["keypoints_3d"] = int((w3 > 0).sum())

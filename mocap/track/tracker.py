@@ -105,6 +105,8 @@ class Tracker:
         obs = [self.keypoints.observation(t, sigma) for t in frames]
         poses = torch.stack([key_poses[t].to(self.model.dtype) for t in frames])
         self.kp_offsets = fit_keypoint_offsets(self.model, poses, obs, prior=kc.offset_prior)
+        if self.proposer is not None:  # re-initialization aims the same keypoints as the term
+            self.proposer.offsets = self.kp_offsets
         return self.kp_offsets
 
     def set_stand_height(self, key_poses: dict[int, torch.Tensor]) -> float | None:
