@@ -16,7 +16,7 @@ tracked = sys.argv[4].split(","); width = int(sys.argv[5])
 m = np.load(res / "motion.npz")
 kp = m["keypoints_coco17"].astype(np.float64); verts = m["vertices"].astype(np.float64)
 faces = m["faces"].astype(np.int64); joints = m["joints"].astype(np.float64); fidx = m["frame_index"]
-T = len(fidx); keep_rows = sorted({0, T - 1})
+T = len(fidx); keep_rows = sorted({0, T // 2, T - 1})
 with warnings.catch_warnings(record=True) as wl:
     warnings.simplefilter("always")
     cs = import_calibration(D / "Calib.qca.txt")  # probes the videos next to it: real sizes, fps
