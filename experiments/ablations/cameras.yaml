@@ -16,5 +16,5 @@ track: {frames: [0, 100], init: gt, shape: true}
 variants:
   cam1: {label: 1 camera, track: {cameras: 1}}
   cam2: {label: 2 cameras, track: {cameras: 2}}
-  cam3: {label: 3 cameras, track: {cameras: 3}}
+  cam3: {label: 3 cameras (all)}
 metrics: {lost_cm: 10}
