@@ -190,3 +190,24 @@ def test_cli_scale_reads_downscaled(tiny_take, tmp_path, monkeypatch):
     assert fx == pytest.approx(float(full.cameras[0].K[0][0]) / 2, rel=0.02)
     assert np.load(out / "motion.npz")["pose"].shape == (2, 39)
     assert main(["track", str(tiny_take), "--out", str(tmp_path / "bad"), "--init", "gt", "--scale", "2"]) == 2
+
+
+def test_refine_keep_ratio_decides_whether_the_refined_pose_is_kept(tiny_take, tmp_path, tracked):
+    """null keeps the refinement on every tracked frame (the paper); a ratio no refined pose can
+    meet keeps none; frames.json says which frames kept it (the key frame never does)."""
+    from mocap.errors import ConfigError
+
+    out, _ = tracked
+    default = json.loads((out / "frames.json").read_text())["refined"]
+    assert len(default) == 4 and default[0] is False and all(isinstance(r, bool) for r in default)
+    fast = ["sampler.isa.iterations=3"]
+    run_track(tiny_take, tmp_path / "always", frames=(0, 3), overrides=fast + ["refine_keep_ratio=null"])
+    run_track(tiny_take, tmp_path / "never", frames=(0, 3), overrides=fast + ["refine_keep_ratio=1e-9"])
+    always = json.loads((tmp_path / "always" / "frames.json").read_text())["refined"]
+    never = json.loads((tmp_path / "never" / "frames.json").read_text())["refined"]
+    assert always == [False, True, True] and never == [False, False, False]
+    a = np.load(tmp_path / "always" / "motion.npz")["pose"]
+    b = np.load(tmp_path / "never" / "motion.npz")["pose"]
+    assert np.abs(a[1:] - b[1:]).max() > 1e-4  # the kept refinement moved the pose
+    with pytest.raises(ConfigError, match="refine_keep_ratio"):
+        load_config(TrackConfig, None, ["refine_keep_ratio=0"])

@@ -5,7 +5,10 @@
 name: fig14_l1
 note: >-
   Reproduces the paper's Fig. 14 (refinement with / without the L1 regularizer) on the synthetic
-  handheld suite, dev tier (walk, karate; 100 frames at 480x270).
+  handheld suite, dev tier (walk, karate; 100 frames at 480x270). The default config keeps the
+  refined pose only within 2 % of the sampled pose's E_opt (refine_keep_ratio); on walk and karate,
+  frames 0:30, that refused every refinement, so both variants gave the same poses. Add
+  `--set refine_keep_ratio=null` (the paper: always keep it) to see what the L1 term does.
 takes:
   suite: experiments/benchmarks/handheld.yaml
   tier: dev

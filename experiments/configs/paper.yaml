@@ -118,6 +118,7 @@ refine:  # gradient refinement, eqs. (8)-(10); AR(3) damped (constant-accelerati
 use_refine: true  # [paper] run the gradient refinement after sampling
 refine_soft_model_view: 0.0  # [chosen] weight of the differentiable soft-coverage model-view term (eq. 6) added to the refinement, so refinement and sampling optimize the same thing (0 = off, the paper)
 refine_soft_sigma: 1.0  # [chosen] edge width of that term's soft coverage (pixels of the window grid)
+refine_keep_ratio: null  # [paper] keep the refined pose only when its E_opt is at most this times the sampled pose's (null: always keep it, as the paper does). Dev walk and karate, frames 0:30: the guard refused the refinement on every frame, so refine.* settings (L1 on or off) changed no result
 keypoints:  # 2D body keypoints beside E_opt
   weight: 0.0  # [chosen] weight of the keypoint reprojection term (mocap.energy.keypoints) added to E_opt in sampling and refinement; needs the keypoints extra (0 = off, the paper's purely generative energy). Walk, dev tier, frames 0:40: 0 -> 8.37 cm mean marker error, 16 frames lost; 0.05 -> 4.55 cm, 3 lost; 0.15 -> 4.10 cm, 0 lost
   sigma: 0.02  # [chosen] residual scale as a fraction of the image height (5.4 px at 270 rows)

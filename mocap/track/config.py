@@ -163,7 +163,8 @@ class LossConfig:
 #: weighted mean; a weak Gaussian prior toward the prediction keeps DoFs the images barely
 #: constrain from random-walking; and the view-view term is off, because on our steady-light
 #: synthetic takes it ranked wrong poses below the true one (it rewards poses whose pixels are
-#: mutually visible in both cameras) and doubled the joint error over 4 frames. Past the paper, a
+#: mutually visible in both cameras) and doubled the joint error over 4 frames; and the refined
+#: pose is kept only where it does not raise E_opt by more than 2 %. Past the paper, a
 #: 2D keypoint term (MediaPipe) sits beside E_opt and proposes poses for lost frames: E_opt alone
 #: let a hidden arm drift (see KeypointTermConfig.weight).
 PAPER_OVERRIDES: tuple[str, ...] = (
@@ -174,6 +175,7 @@ PAPER_OVERRIDES: tuple[str, ...] = (
     "sampler.isa.estimate=weighted_mean",
     "sampler.prior_weight=0.0",
     "energy.use_view_view=true",
+    "refine_keep_ratio=null",
 )
 
 
@@ -210,6 +212,11 @@ class TrackConfig:
         "so refinement and sampling optimize the same thing (0 = off, the paper)", "chosen"
     )
     refine_soft_sigma: float = param(1.0, "edge width of that term's soft coverage (pixels of the window grid)", "chosen")
+    refine_keep_ratio: float | None = param(
+        1.02, "keep the refined pose only when its E_opt is at most this times the sampled pose's "
+        "(null: always keep it, as the paper does). Dev walk and karate, frames 0:30: the guard refused "
+        "the refinement on every frame, so refine.* settings (L1 on or off) changed no result", "chosen"
+    )
     keypoints: KeypointTermConfig = param(KeypointTermConfig(), "2D body keypoints beside E_opt")
     contact: ContactConfig = param(ContactConfig(), "foot contact with the ground")
     loss: LossConfig = param(LossConfig(), "tracking-loss detection")
@@ -223,5 +230,7 @@ class TrackConfig:
 
         if self.refine_soft_model_view < 0 or not self.refine_soft_sigma > 0:
             raise ConfigError("refine_soft_model_view must be >= 0 and refine_soft_sigma > 0")
+        if self.refine_keep_ratio is not None and not self.refine_keep_ratio > 0:
+            raise ConfigError(f"refine_keep_ratio must be > 0 or null, got {self.refine_keep_ratio}")
         if self.checkpoint_every < 1:
             raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")

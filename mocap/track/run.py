@@ -138,6 +138,7 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
                 "t": t, "pose": fr.pose.tolist(), "uncertainty": fr.uncertainty.tolist(),
                 "energy": fr.energy, "lost": fr.lost, "recovered": fr.recovered, "seconds": fr.seconds,
                 "confidence": fr.confidence, "reinit": fr.reinit, "contact_feet": fr.contact_feet,
+                "refined": fr.refined,
             })
             bar.update(1)
             bar.set_postfix(E=f"{fr.energy:.3f}", spf=f"{fr.seconds.get('total', 0):.1f}s")
@@ -171,6 +172,8 @@ def track(req: TrackRequest, cfg: TrackConfig) -> dict:
         "reinit": {str(r["t"]): r.get("reinit", "") for r in results if r["lost"]},
         "energy": [r["energy"] for r in results], "confidence": [r.get("confidence", 1.0) for r in results],
         "contact_feet": [r.get("contact_feet", 0) for r in results],  # feet pinned by the contact term
+        # whether the refined pose was kept (None: frames of a checkpoint written before this field)
+        "refined": [r.get("refined") for r in results],
         # the key frames' keypoint offsets (cm, COCO-17 order), when the keypoint term fitted them
         "keypoint_offsets_cm": None if kp_offsets is None else (kp_offsets * 100).round(decimals=2).tolist(),
     }))

@@ -47,6 +47,7 @@ class FrameResult:
     confidence: float = 1.0  # reference energy level / this frame's energy, at most 1
     reinit: str = ""  # lost frames: which candidate was kept ("tracked", "wide", "keypoints")
     contact_feet: int = 0  # feet pinned by the foot-contact term at this frame
+    refined: bool = False  # the gradient refinement's pose was kept (see TrackConfig.refine_keep_ratio)
 
 
 class Tracker:
@@ -244,6 +245,7 @@ class Tracker:
             pose, spread, _ = self._sample(energy_of, start, 1.0)
         secs["sampling"] = time.perf_counter() - t1
         t2 = time.perf_counter()
+        was_refined = False
         if self.cfg.use_refine:
             extra = None
             w_soft = self.cfg.refine_soft_model_view
@@ -263,9 +265,13 @@ class Tracker:
             res = refine_pose(self.model, pose, cams, imgs, history, self.cfg.refine, extra_energy=extra)
             refined = res.pose
             # keep the refinement only when it does not break the appearance energy badly
-            e_s, e_r = energy_of(torch.stack([pose, refined])).tolist()
-            if e_r <= e_s * 1.02 or not self.cfg.sampler.enabled:
-                pose = refined
+            ratio = self.cfg.refine_keep_ratio
+            keep = ratio is None or not self.cfg.sampler.enabled
+            if not keep:
+                e_s, e_r = energy_of(torch.stack([pose, refined])).tolist()
+                keep = e_r <= e_s * ratio
+            if keep:
+                pose, was_refined = refined, True
         secs["refinement"] = time.perf_counter() - t2
         e = float(energy_of(pose[None])[0])
         # the loss signal: E_opt alone by default, since the keypoint term grows with detection
@@ -315,7 +321,9 @@ class Tracker:
         secs["total"] = time.perf_counter() - t0
         conf = 1.0 if level is None else float(min(1.0, level / max(sig, 1e-12)))
         feet = 0 if contact is None else int(contact[1].sum())
-        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf, kept, feet)
+        if kept and kept != "tracked":
+            was_refined = False  # a re-initialization candidate replaced the refined pose
+        return FrameResult(t, pose.detach(), spread.detach(), e, lost, recovered, secs, conf, kept, feet, was_refined)
 
     def energy_level(self) -> float | None:
         """The reference energy a frame is judged against (None before 3 tracked frames)."""
