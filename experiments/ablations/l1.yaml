@@ -5,10 +5,10 @@
 name: fig14_l1
 note: >-
   Reproduces the paper's Fig. 14 (refinement with / without the L1 regularizer) on the synthetic
-  handheld suite, dev tier (walk, karate; 100 frames at 480x270). The default config keeps the
-  refined pose only within 2 % of the sampled pose's E_opt (refine_keep_ratio); on walk and karate,
-  frames 0:30, that refused every refinement, so both variants gave the same poses. Add
-  `--set refine_keep_ratio=null` (the paper: always keep it) to see what the L1 term does.
+  handheld suite, dev tier (walk, karate; 100 frames at 480x270). Both variants keep the refined
+  pose on every frame, as the paper does (refine_keep_ratio null). The default config's 2 % keep
+  guard (refine_keep_ratio 1.02) refused every refinement on walk and karate frames 0:30, so under
+  it the two variants gave identical poses.
 takes:
   suite: experiments/benchmarks/handheld.yaml
   tier: dev
@@ -18,8 +18,8 @@ track: {frames: [0, 100], init: gt, shape: true}
 variants:
   l1_on:
     label: with L1
-    set: {refine.l1_weight: 1.0}
+    set: {refine.l1_weight: 1.0, refine_keep_ratio: null}
   l1_off:
     label: without L1
-    set: {refine.l1_weight: 0.0}
+    set: {refine.l1_weight: 0.0, refine_keep_ratio: null}
 metrics: {lost_cm: 10}
