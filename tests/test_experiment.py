@@ -215,6 +215,38 @@ def test_report_only_shows_runs_of_another_code_version(first_run, monkeypatch, 
         assert [r["status"] for r in csv.DictReader(f)] == ["done", "done"]
 
 
+def test_report_only_counts_a_run_made_before_a_setting_existed(first_run, tmp_path, monkeypatch, capsys):
+    """A run whose stored config lacks a setting added since (here refine_keep_ratio) was made at
+    that setting's default: --report-only still tables it for a variant at the default, and not for
+    one that changes it."""
+    import mocap.experiment.methods as methods
+    from mocap.cli import main
+
+    folder, p, _ = first_run
+    out = tmp_path / "out"
+    shutil.copytree(folder / "out", out)
+    for jf in out.glob("runs/*/job.json"):  # as the code before the setting wrote them
+        job = json.loads(jf.read_text())
+        assert job["config"].pop("refine_keep_ratio") == 1.02
+        jf.write_text(json.dumps(job))
+    monkeypatch.setattr(methods, "_CODE_HASHES", {})
+    monkeypatch.setattr(methods, "code_version", lambda method, mode="source": "0123456789abcdef")
+    monkeypatch.setattr("mocap.experiment.runner.code_version", methods.code_version)
+    assert main(["experiment", str(p), "--out", str(out), "--report-only"]) == 0
+    assert "2 of 2 runs finished" in capsys.readouterr().out
+    assert main(["experiment", str(p), "--out", str(out), "--report-only", "--set", "refine_keep_ratio=null"]) == 0
+    assert "0 of 2 runs finished" in capsys.readouterr().out
+
+
+def test_report_only_of_a_folder_without_runs_is_a_one_line_error(first_run, tmp_path, capsys):
+    from mocap.cli import main
+
+    _, p, _ = first_run
+    assert main(["experiment", str(p), "--out", str(tmp_path / "nothing"), "--report-only"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds no runs/ folder" in err[0]
+
+
 def test_a_failing_run_is_reported_and_not_cached(tiny_take, tmp_path, capsys):
     from mocap.cli import main
 

@@ -295,6 +295,22 @@ def run_experiment(spec: ExperimentSpec, here: Path | None, out: str | os.PathLi
     return result
 
 
+def _normalized_config(method: str, config: dict) -> str:
+    """A run's config as canonical JSON, with the settings its code version lacked at their defaults.
+
+    A setting added after a run was made (its dict lacks the key) took its default then, since a new
+    setting's default keeps the old behaviour; so the run still matches a variant that leaves it at
+    the default. An unknown method or a config this version cannot read is compared as stored.
+    """
+    from mocap.config import from_dict, to_dict
+
+    try:
+        config = to_dict(from_dict(get_method(method).config_cls, config))
+    except Exception:  # another version's keys: keep it as it is (it then matches nothing new)
+        pass
+    return json.dumps(config, sort_keys=True, default=str)
+
+
 def report_only(spec: ExperimentSpec, here: Path | None, out: str | os.PathLike, extra_set: list[str] = (),
                 log=print) -> ExperimentResult:
     """Write the tables and plots from the finished runs under ``out``, running nothing.
@@ -308,6 +324,8 @@ def report_only(spec: ExperimentSpec, here: Path | None, out: str | os.PathLike,
     from mocap.experiment.report import write_report
 
     out = Path(out)
+    if not (out / "runs").is_dir():
+        raise InputError(f"--report-only: {out} holds no runs/ folder: nothing to report")
     takes, _, _ = plan(spec, here, out, extra_set, generate=False)
     missing = [t.name for t in takes if t.synth is not None and not (t.path / "synth.json").is_file()]
     if missing:
@@ -322,7 +340,7 @@ def report_only(spec: ExperimentSpec, here: Path | None, out: str | os.PathLike,
             continue
         if rec.get("status") != "done":
             continue
-        what = (j["take"], j["method"], json.dumps(j["config"], sort_keys=True, default=str),
+        what = (j["take"], j["method"], _normalized_config(j["method"], j["config"]),
                 json.dumps(j["track"], sort_keys=True, default=str))
         mtime = (jf.parent / "run.json").stat().st_mtime
         if what not in found or mtime > found[what][0]:
@@ -332,7 +350,7 @@ def report_only(spec: ExperimentSpec, here: Path | None, out: str | os.PathLike,
     for job in jobs:
         rec = load_record(job)
         if rec is None:
-            what = (job.take, job.method, json.dumps(job.config, sort_keys=True, default=str),
+            what = (job.take, job.method, _normalized_config(job.method, job.config),
                     json.dumps(job.track, sort_keys=True, default=str))
             if what in found:
                 run_dir = found[what][1]
