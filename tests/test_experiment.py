@@ -125,6 +125,10 @@ set = {{"sampler.enabled" = false}}
     # the command line's --set reaches every variant of our tracker
     vs = resolve_variants(spec, here, ["refine.lambda_reg=5.0"])
     assert all(v.config.refine.lambda_reg == 5.0 for v in vs)
+    # a null setting is written as the files spell it
+    spec_n, here_n = load_experiment(write_experiment(tmp_path / "n", tiny_take, {"keep": {"set": {"refine_keep_ratio": None}}}))
+    (vn,) = resolve_variants(spec_n, here_n)
+    assert vn.config.refine_keep_ratio is None and "refine_keep_ratio=null" in vn.settings
 
 
 # ----------------------------------------------------------------------------- running

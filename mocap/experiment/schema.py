@@ -211,6 +211,8 @@ def _describe(spec: VariantSpec, track: dict[str, Any]) -> str:
 
 
 def _short(value: Any) -> str:
+    if value is None:  # as the config files spell it
+        return "null"
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
